@@ -1,0 +1,26 @@
+# What one robot's controller computed at one control step (for monitoring and plots).
+
+# stamp: time of the robot state the command was computed from [ROS time]; frame_id: "world".
+std_msgs/Header header
+# Robot index i, 1..n [-].
+uint32 robot_id
+# Control step k [-].
+uint64 step
+# Commanded forward speed v_i, eq. (7), after any limit [m/s; body frame].
+float64 v
+# Commanded angular velocity omega_i, eq. (8), after any limit [rad/s].
+float64 omega
+# Desired forward speed v_i^d [m/s].
+float64 v_desired
+# Desired angular velocity omega_i^d [rad/s].
+float64 omega_desired
+# x component of mu_i = C_i^e e_i + sum_j C_ij sigma_ij [m; world frame, scaled by gains].
+float64 mu_x
+# y component of mu_i [m; world frame, scaled by gains].
+float64 mu_y
+# This robot's share of V, eq. (9): 1/2 (theta_e^2 + e^T C^e e + 1/2 sum_j sigma^T C_ij sigma) [-].
+float64 lyapunov_share
+# Number of neighbours whose tracking error for this step was missing or stale [-].
+uint32 missing_neighbours
+# True if an actuator limit clipped v or omega at this step [-].
+bool saturated

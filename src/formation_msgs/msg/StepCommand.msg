@@ -1,0 +1,13 @@
+# A velocity command tagged with the control step it belongs to (lockstep mode).
+# In real-time mode the same command goes out as geometry_msgs/Twist on /robot{i}/cmd_vel.
+
+# stamp: time of the robot state the command was computed from [ROS time]; frame_id: "robot{i}/base_link".
+std_msgs/Header header
+# Robot index i, 1..n [-].
+uint32 robot_id
+# Control step k this command is held over (from t_k to t_k+1) [-].
+uint64 step
+# Forward speed v_i [m/s; body frame].
+float64 v
+# Angular velocity omega_i [rad/s; body frame].
+float64 omega

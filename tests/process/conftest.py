@@ -1,0 +1,218 @@
+"""Fixtures for process-level tests: real ROS 2 processes on a private domain, always cleaned up.
+
+Every test gets its own ROS_DOMAIN_ID (so concurrently running stacks never see each other),
+LOCALHOST discovery, a `stack` that starts processes in their own process groups and stops
+them at teardown (SIGINT, then SIGKILL after a grace period, then a check that none
+survived), and a `probe`: an rclpy node in the test process that waits on topics and
+services, never on fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPTS = ROOT / 'scripts'
+CONFIG = ROOT / 'config'
+PEERS = Path(__file__).resolve().parent / 'peers'
+
+_domain_counter = itertools.count()
+
+
+def _domain_id() -> int:
+    """A ROS domain id unlikely to be in use by another test stack on this machine [-]."""
+    return 110 + (os.getpid() * 13 + next(_domain_counter)) % 100
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    here = Path(__file__).resolve().parent
+    for item in items:
+        if here in Path(str(item.fspath)).resolve().parents:
+            item.add_marker(pytest.mark.process)
+
+
+class Stack:
+    """Processes of one test, each in its own process group, with logs under tmp_path."""
+
+    def __init__(self, tmp_path: Path, domain_id: int) -> None:
+        self.tmp_path = tmp_path
+        self.domain_id = domain_id
+        self.env = dict(os.environ)
+        self.env.update(
+            ROS_DOMAIN_ID=str(domain_id),
+            ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+            PYTHONUNBUFFERED='1',
+        )
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, argv: list[str], **env: str) -> subprocess.Popen[bytes]:
+        """Start `argv` as process `name`; its output goes to `<tmp_path>/<name>.log`."""
+        log = open(self.tmp_path / f'{name}.log', 'wb')  # noqa: SIM115 (closed by the OS)
+        proc = subprocess.Popen(
+            argv,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env={**self.env, **env},
+            cwd=ROOT,
+            start_new_session=True,
+        )
+        log.close()
+        self.procs[name] = proc
+        return proc
+
+    def python(self, name: str, script: Path | str, *args: str, **env: str) -> Any:
+        return self.start(name, [sys.executable, str(script), *args], **env)
+
+    def log(self, name: str) -> str:
+        return (self.tmp_path / f'{name}.log').read_text(errors='replace')
+
+    def logs(self) -> str:
+        return '\n'.join(f'--- {n} ---\n{self.log(n)[-3000:]}' for n in self.procs)
+
+    def wait(self, name: str, timeout: float) -> int:
+        """Wait for process `name` to exit; return its exit code."""
+        try:
+            return self.procs[name].wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(
+                f'{name} did not exit within {timeout} s\n{self.logs()}'
+            ) from None
+
+    def signal(self, name: str, sig: int) -> None:
+        os.killpg(self.procs[name].pid, sig)
+
+    def stop_all(self, grace: float = 10.0) -> list[str]:
+        """Stop every process group; return the names of groups that needed SIGKILL."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                _killpg(proc.pid, signal.SIGINT)
+        deadline = time.monotonic() + grace
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        killed = []
+        for name, proc in self.procs.items():
+            if _group_alive(proc.pid):
+                killed.append(name)
+                _killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        return killed
+
+    def survivors(self) -> list[str]:
+        return [name for name, proc in self.procs.items() if _group_alive(proc.pid)]
+
+
+def _killpg(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # A zombie leader still counts as "alive" for killpg: reap it and look again.
+    for pid_dir in Path('/proc').iterdir():
+        if not pid_dir.name.isdigit():
+            continue
+        try:
+            stat = (pid_dir / 'stat').read_text()
+        except OSError:
+            continue
+        fields = stat.rsplit(')', 1)[1].split()
+        if int(fields[2]) == pgid and fields[0] != 'Z':
+            return True
+    return False
+
+
+@pytest.fixture
+def domain_id() -> int:
+    return _domain_id()
+
+
+@pytest.fixture
+def stack(tmp_path: Path, domain_id: int) -> Iterator[Stack]:
+    s = Stack(tmp_path, domain_id)
+    yield s
+    s.stop_all()
+    assert not s.survivors(), f'processes survived the test: {s.survivors()}'
+
+
+class Probe:
+    """An rclpy node in the test process, on the test's domain."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('test_probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+        """Spin until `predicate()` is truthy and return its value; fail naming `what`."""
+        end = time.monotonic() + timeout
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if time.monotonic() > end:
+                raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def collect(self, msg_type: Any, topic: str, raw: bool = False, depth: int = 1000) -> list:
+        """Subscribe to `topic` (reliable) and return the list its messages are appended to."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        received: list = []
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(msg_type, topic, received.append, qos, raw=raw)
+        return received
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
+        client = self.node.create_client(srv_type, name)
+        self.wait_for(client.service_is_ready, timeout, f'service {name}')
+        future = client.call_async(request)
+        self.wait_for(future.done, timeout, f'reply from {name}')
+        self.node.destroy_client(client)
+        return future.result()
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def probe(domain_id: int) -> Iterator[Probe]:
+    p = Probe(domain_id)
+    yield p
+    p.close()

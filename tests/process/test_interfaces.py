@@ -1,0 +1,104 @@
+"""The workspace is real: our interfaces cross process boundaries through rclpy and DDS."""
+
+import math
+
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+
+from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
+from formation_msgs.srv import Perturb
+
+from .conftest import PEERS
+
+
+def tracking_error(k: int) -> TrackingError:
+    msg = TrackingError(robot_id=2, step=k, ex=0.1 * k, ey=-0.25 * k, theta_e=math.pi + k)
+    msg.header.frame_id = 'world'
+    msg.header.stamp.sec = k
+    msg.header.stamp.nanosec = 5_000_000
+    return msg
+
+
+def virtual_center(k: int) -> VirtualCenter:
+    values = [k + 0.125 * j for j in range(9)]
+    msg = VirtualCenter(step=k)
+    for name, value in zip(
+        ('x', 'y', 'theta', 'dx', 'dy', 'dtheta', 'ddx', 'ddy', 'ddtheta'), values, strict=True
+    ):
+        setattr(msg, name, value)
+    msg.header.frame_id = 'world'
+    return msg
+
+
+def status(k: int) -> ControllerStatus:
+    return ControllerStatus(robot_id=3, step=k, v=0.4, omega=-1.5, mu_x=2.0, saturated=k % 2 == 0)
+
+
+def step_command(k: int) -> StepCommand:
+    return StepCommand(robot_id=1, step=k, v=0.3 + k, omega=-0.1 * k)
+
+
+@pytest.mark.parametrize(
+    ('msg_type', 'make'),
+    [
+        (TrackingError, tracking_error),
+        (VirtualCenter, virtual_center),
+        (ControllerStatus, status),
+        (StepCommand, step_command),
+    ],
+)
+def test_each_message_survives_a_round_trip_through_another_process(stack, probe, msg_type, make):
+    type_name = f'formation_msgs/msg/{msg_type.__name__}'
+    stack.python('peer', PEERS / 'interface_peer.py', type_name, '/in', '/out')
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    publisher = probe.node.create_publisher(msg_type, '/in', qos)
+    received = probe.collect(msg_type, '/out')
+    probe.wait_for(
+        lambda: (
+            publisher.get_subscription_count() >= 1 and probe.node.count_publishers('/out') >= 1
+        ),
+        30,
+        'the peer process to match /in and /out',
+    )
+    sent = [make(k) for k in range(5)]
+    for msg in sent:
+        publisher.publish(msg)
+    probe.wait_for(lambda: len(received) >= len(sent), 20, 'the echoed messages')
+    assert received == sent
+
+
+def test_a_raw_subscription_receives_the_serialized_bytes(stack, probe):
+    stack.python(
+        'peer', PEERS / 'interface_peer.py', 'formation_msgs/msg/TrackingError', '/in', '/out'
+    )
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    publisher = probe.node.create_publisher(TrackingError, '/in', qos)
+    raw = probe.collect(TrackingError, '/out', raw=True)
+    probe.wait_for(
+        lambda: (
+            publisher.get_subscription_count() >= 1 and probe.node.count_publishers('/out') >= 1
+        ),
+        30,
+        'the peer process to match /in and /out',
+    )
+    sent = tracking_error(7)
+    publisher.publish(sent)
+    probe.wait_for(lambda: raw, 20, 'the raw message')
+    assert isinstance(raw[0], bytes)
+    assert raw[0] == serialize_message(sent)
+    assert deserialize_message(raw[0], TrackingError) == sent
+
+
+def test_the_perturb_service_is_callable_across_processes(stack, probe):
+    stack.python('peer', PEERS / 'interface_peer.py', 'std_msgs/msg/Empty', '/in', '/out')
+    reply = probe.call(
+        Perturb, '/perturb', Perturb.Request(robot_id=2, dx=1.0, dy=-0.5, dtheta=0.25)
+    )
+    assert reply.success, reply.message
+    assert (reply.x, reply.y, reply.theta) == (1.0, -0.5, 0.25)
+    second = probe.call(Perturb, '/perturb', Perturb.Request(robot_id=2, dx=1.0))
+    assert (second.x, second.y) == (2.0, -0.5)
+    rejected = probe.call(Perturb, '/perturb', Perturb.Request(robot_id=9, dx=1.0))
+    assert not rejected.success
+    assert '9' in rejected.message
