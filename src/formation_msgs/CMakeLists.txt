@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/VirtualCenter.msg"
   "msg/ControllerStatus.msg"
   "msg/StepCommand.msg"
+  "msg/PerturbationEvent.msg"
   "srv/Perturb.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )

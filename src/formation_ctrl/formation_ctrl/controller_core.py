@@ -1,0 +1,243 @@
+"""What one robot's controller computes, without ROS: the node converts messages and calls this.
+
+A controller knows only what its robot may know (:class:`ControllerConfig`): its own gains,
+its neighbours' ids with their coupling gains, its own formation offset l_i^d(t), the heading
+policy and the control period. Each step it
+
+1. turns its odometry pose into a continuous heading (:class:`HeadingUnwrapper`), evaluates its
+   desired state from the virtual-centre reference (:func:`desired_from_reference`) and its
+   tracking error (:meth:`RobotController.observe`), which it publishes to its neighbours;
+2. combines that with the tracking errors its neighbours published for the same step into
+   mu_i and the command (v_i, omega_i) (:meth:`RobotController.command`).
+
+The calls, and their order, are exactly those of the sampled-data reference simulator
+(:func:`formation_ctrl.reference.simulate_sampled`), so a lockstep run equals it to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .control_law import Coupling, RobotGains, control, mu, tracking_error, wrap_angle
+from .errors import FormationError
+from .scenario import Scenario
+from .trajectory import DesiredState, Offset, Reference, desired_state
+
+__all__ = [
+    'Command',
+    'ControllerConfig',
+    'ErrorSample',
+    'HeadingUnwrapper',
+    'Limits',
+    'RobotController',
+    'desired_from_reference',
+    'extrapolate_reference',
+    'step_of',
+    'yaw_from_quaternion',
+]
+
+Vector = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuator limits: |v| <= v_max [m/s], |omega| <= omega_max [rad/s]; inf = no limit."""
+
+    v_max: float = math.inf
+    omega_max: float = math.inf
+
+    def __post_init__(self) -> None:
+        for name in ('v_max', 'omega_max'):
+            value = getattr(self, name)
+            if not (value > 0.0):
+                raise FormationError(f'Limits.{name} must be > 0, got {value!r}')
+
+    @property
+    def active(self) -> bool:
+        return math.isfinite(self.v_max) or math.isfinite(self.omega_max)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything robot ``robot_id``'s controller may know.
+
+    ``gains`` and ``couplings`` [1/s]; ``offset`` l_i^d(t) [m; VC frame]; ``period_ns`` the
+    control period [ns]; ``initial_heading`` [rad] the branch the first odometry heading is
+    unwrapped to; ``stale_after`` [s]: a neighbour whose latest tracking error is older than
+    this (relative to the robot's own state) is treated as absent (its coupling term drops out
+    of mu_i); ``limits`` optional actuator limits applied after the law.
+    """
+
+    robot_id: int
+    gains: RobotGains
+    couplings: tuple[Coupling, ...]
+    offset: Offset
+    wrap_heading_error: bool
+    period_ns: int
+    initial_heading: float
+    stale_after: float = 0.25
+    limits: Limits = Limits()
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: Scenario, robot_id: int, stale_after: float = 0.25, limits: Limits | None = None
+    ) -> ControllerConfig:
+        """Extract what robot ``robot_id`` may know from a whole scenario (a FormationError
+        names an unknown robot)."""
+        if robot_id not in scenario.robot_ids:
+            raise FormationError(
+                f'robot {robot_id} is not in scenario {scenario.name!r} '
+                f'(robots: {", ".join(map(str, scenario.robot_ids))})'
+            )
+        spec = scenario.robot(robot_id)
+        return cls(
+            robot_id=robot_id,
+            gains=spec.gains,
+            couplings=tuple(c for c in scenario.couplings(robot_id) if c.c_x or c.c_y),
+            offset=spec.offset,
+            wrap_heading_error=scenario.wrap_heading_error,
+            period_ns=scenario.period_ns,
+            initial_heading=float(spec.initial_pose[2]),
+            stale_after=stale_after,
+            limits=limits if limits is not None else Limits(),
+        )
+
+    @property
+    def neighbours(self) -> tuple[int, ...]:
+        return tuple(c.neighbour for c in self.couplings)
+
+
+class HeadingUnwrapper:
+    """Turns headings wrapped to (-pi, pi] (from an odometry quaternion) into a continuous one.
+
+    The first heading is placed on the branch nearest ``initial`` [rad] (the scenario's initial
+    heading, so that e.g. a start at heading pi is not read as -pi); every later one on the
+    branch nearest the previous heading. Correct while the heading changes by less than pi
+    between two calls.
+    """
+
+    def __init__(self, initial: float) -> None:
+        self._last = float(initial)
+
+    def __call__(self, wrapped: float) -> float:
+        self._last = self._last + wrap_angle(float(wrapped) - self._last)
+        return self._last
+
+
+def yaw_from_quaternion(z: float, w: float) -> float:
+    """Heading [rad, in (-pi, pi]] of a planar orientation quaternion (0, 0, z, w)."""
+    return 2.0 * math.atan2(z, w)
+
+
+def step_of(t_ns: int, period_ns: int) -> int:
+    """The control step whose grid time t_k = k * period is the last at or before t_ns [ns]."""
+    return int(t_ns) // int(period_ns)
+
+
+def extrapolate_reference(ref: Reference, dt: float) -> Reference:
+    """The virtual-centre reference ``dt`` [s] later, by its second-order Taylor expansion.
+
+    Used in real-time mode, where a robot state is stamped between two reference grid times;
+    ``dt == 0`` returns ``ref`` itself (lockstep runs never extrapolate).
+    """
+    if dt == 0.0:
+        return ref
+    half = 0.5 * dt * dt
+    return Reference(
+        ref.position + ref.velocity * dt + ref.acceleration * half,
+        ref.velocity + ref.acceleration * dt,
+        ref.acceleration,
+        ref.theta + ref.dtheta * dt + ref.ddtheta * half,
+        ref.dtheta + ref.ddtheta * dt,
+        ref.ddtheta,
+    )
+
+
+def desired_from_reference(ref: Reference, offset: Offset, t: float) -> DesiredState:
+    """Robot i's desired state at time t [s] from the VC reference at t and its own offset."""
+    return desired_state(ref, *offset.evaluate(t))
+
+
+class ErrorSample(NamedTuple):
+    """A robot's own state and tracking error at one step.
+
+    ``pose (3,)`` [m, m, rad; world frame, continuous heading], ``desired`` its desired state,
+    ``e (2,)`` = p^d - p [m; world frame], ``theta_e`` [rad].
+    """
+
+    step: int
+    t: float
+    pose: Vector
+    desired: DesiredState
+    e: Vector
+    theta_e: float
+
+
+class Command(NamedTuple):
+    """A robot's command at one step and the quantities behind it.
+
+    ``v`` [m/s], ``omega`` [rad/s] (after limits), ``v_law``/``omega_law`` before limits,
+    ``mu (2,)`` [m/s; world frame], ``lyapunov_share`` the robot's share of V (eq. (9)),
+    ``missing`` the neighbours whose error was not used, ``saturated`` whether a limit acted.
+    """
+
+    v: float
+    omega: float
+    v_law: float
+    omega_law: float
+    mu: Vector
+    lyapunov_share: float
+    missing: tuple[int, ...]
+    saturated: bool
+
+
+class RobotController:
+    """The per-step computation of one robot's controller (see the module docstring)."""
+
+    def __init__(self, config: ControllerConfig) -> None:
+        self.config = config
+        self._unwrap = HeadingUnwrapper(config.initial_heading)
+
+    def observe(
+        self, step: int, t: float, x: float, y: float, yaw: float, ref: Reference, ref_t: float
+    ) -> ErrorSample:
+        """The robot's tracking error from its odometry pose at time ``t`` [s].
+
+        ``x, y`` [m; world], ``yaw`` [rad, wrapped or not]; ``ref`` is the VC reference at
+        ``ref_t`` [s] (extrapolated to ``t`` when they differ). Call once per odometry
+        message, in time order (the heading unwrapping depends on it).
+        """
+        pose = np.array((float(x), float(y), self._unwrap(yaw)))
+        reference = extrapolate_reference(ref, t - ref_t)
+        desired = desired_from_reference(reference, self.config.offset, t)
+        e, theta_e = tracking_error(pose, desired, self.config.wrap_heading_error)
+        return ErrorSample(step, t, pose, desired, e, theta_e)
+
+    def command(self, own: ErrorSample, neighbour_errors: Mapping[int, Vector]) -> Command:
+        """Eq. (7)-(8) from the robot's own sample and its neighbours' errors ``(2,)`` [m].
+
+        Neighbours absent from ``neighbour_errors`` (missing or stale) are left out of mu_i,
+        as if their link were cut (a documented policy, see docs/nodes.md).
+        """
+        cfg = self.config
+        present = tuple(c for c in cfg.couplings if c.neighbour in neighbour_errors)
+        missing = tuple(c.neighbour for c in cfg.couplings if c.neighbour not in neighbour_errors)
+        mu_i = mu(own.e, neighbour_errors, cfg.gains, present)
+        v_law, omega_law = control(own.pose, own.desired, own.theta_e, mu_i, cfg.gains)
+        v = min(max(v_law, -cfg.limits.v_max), cfg.limits.v_max)
+        omega = min(max(omega_law, -cfg.limits.omega_max), cfg.limits.omega_max)
+        ex, ey = float(own.e[0]), float(own.e[1])
+        share = own.theta_e * own.theta_e + cfg.gains.c_xe * ex * ex + cfg.gains.c_ye * ey * ey
+        for c in present:
+            other = neighbour_errors[c.neighbour]
+            sx, sy = ex - float(other[0]), ey - float(other[1])
+            share += 0.5 * (c.c_x * sx * sx + c.c_y * sy * sy)
+        return Command(
+            v, omega, v_law, omega_law, mu_i, 0.5 * share, missing, (v, omega) != (v_law, omega_law)
+        )

@@ -1,0 +1,100 @@
+"""Message <-> array adapters shared by the nodes (imports message types, never rclpy).
+
+Time travels as integer nanoseconds [ns of ROS time]; ``(k * period_ns) * 1e-9`` and
+``stamp_ns(msg.header.stamp) * 1e-9`` give the same float, so every node and the reference
+simulator agree on t_k to the last bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from formation_msgs.msg import TrackingError, VirtualCenter
+from nav_msgs.msg import Odometry
+
+from .trajectory import Reference
+
+__all__ = [
+    'odometry_pose',
+    'reference_from_msg',
+    'reference_to_msg',
+    'stamp_ns',
+    'time_msg',
+]
+
+
+def stamp_ns(stamp: Time) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def time_msg(t_ns: int) -> Time:
+    """Integer nanoseconds as a builtin_interfaces/Time."""
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def odometry_pose(msg: Odometry) -> tuple[int, float, float, float]:
+    """``(t_ns, x [m], y [m], yaw [rad, in (-pi, pi]])`` of a planar odometry message."""
+    p = msg.pose.pose.position
+    q = msg.pose.pose.orientation
+    return stamp_ns(msg.header.stamp), p.x, p.y, 2.0 * math.atan2(q.z, q.w)
+
+
+def fill_odometry(msg: Odometry, t_ns: int, pose: np.ndarray, v: float, omega: float) -> Odometry:
+    """Write ``pose (3,)`` [m, m, rad; world] and body twist (v [m/s], omega [rad/s]) into msg."""
+    msg.header.stamp = time_msg(t_ns)
+    position = msg.pose.pose.position
+    position.x = float(pose[0])
+    position.y = float(pose[1])
+    half = 0.5 * float(pose[2])
+    msg.pose.pose.orientation.z = math.sin(half)
+    msg.pose.pose.orientation.w = math.cos(half)
+    msg.twist.twist.linear.x = float(v)
+    msg.twist.twist.angular.z = float(omega)
+    return msg
+
+
+def reference_to_msg(ref: Reference, step: int, t_ns: int) -> VirtualCenter:
+    """A :class:`Reference` as a VirtualCenter message for step ``step`` at ``t_ns``."""
+    msg = VirtualCenter(
+        step=step,
+        x=float(ref.position[0]),
+        y=float(ref.position[1]),
+        theta=float(ref.theta),
+        dx=float(ref.velocity[0]),
+        dy=float(ref.velocity[1]),
+        dtheta=float(ref.dtheta),
+        ddx=float(ref.acceleration[0]),
+        ddy=float(ref.acceleration[1]),
+        ddtheta=float(ref.ddtheta),
+    )
+    msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = 'world'
+    return msg
+
+
+def reference_from_msg(msg: VirtualCenter) -> Reference:
+    """The :class:`Reference` carried by a VirtualCenter message."""
+    return Reference(
+        np.array((msg.x, msg.y)),
+        np.array((msg.dx, msg.dy)),
+        np.array((msg.ddx, msg.ddy)),
+        msg.theta,
+        msg.dtheta,
+        msg.ddtheta,
+    )
+
+
+def tracking_error_msg(
+    robot_id: int, step: int, t_ns: int, e: np.ndarray, theta_e: float
+) -> TrackingError:
+    """A TrackingError message: ``e (2,)`` [m; world frame], ``theta_e`` [rad]."""
+    msg = TrackingError(
+        robot_id=robot_id, step=step, ex=float(e[0]), ey=float(e[1]), theta_e=float(theta_e)
+    )
+    msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = 'world'
+    return msg

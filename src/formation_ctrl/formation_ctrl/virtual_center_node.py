@@ -1,0 +1,84 @@
+"""The virtual-centre node (/virtual_center): publishes the scenario's reference trajectory.
+
+For every control step k it publishes the virtual-centre state at t_k = k * period with its
+first and second time derivatives (formation_msgs/VirtualCenter), which each robot combines
+with its own offset l_i^d(t) into p_i^d, v_i^d and omega_i^d. It follows /clock and keeps
+``lead_steps`` steps ahead of it, so a controller has the reference of step k before the
+odometry of step k arrives (in lockstep this keeps the reference off the critical path).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from formation_msgs.msg import VirtualCenter
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from .controller_core import step_of
+from .errors import FormationError
+from .qos import CLOCK_QOS, STACK_QOS
+from .ros_convert import reference_to_msg, stamp_ns
+from .scenario import load_scenario
+
+
+class VirtualCenterNode(Node):
+    """Publishes the reference of every control step a little ahead of /clock."""
+
+    def __init__(self) -> None:
+        super().__init__('virtual_center')
+        p = ParameterType
+        self.declare_parameter(
+            'scenario', '', ParameterDescriptor(description='scenario YAML file', type=p.PARAMETER_STRING)
+        )
+        self.declare_parameter(
+            'lead_steps',
+            2,
+            ParameterDescriptor(description='publish this many steps ahead of /clock', type=p.PARAMETER_INTEGER),
+        )
+        path = self.get_parameter('scenario').value
+        if not path:
+            raise FormationError('parameter scenario: no scenario file given (-p scenario:=FILE)')
+        self.lead = int(self.get_parameter('lead_steps').value)
+        if self.lead < 1:
+            raise FormationError(f'parameter lead_steps: must be >= 1, got {self.lead}')
+        scenario = load_scenario(path)
+        self.centre = scenario.virtual_centre
+        self.period_ns = scenario.period_ns
+        self.next_step = 0
+        self.publisher = self.create_publisher(VirtualCenter, '/virtual_center', STACK_QOS)
+        self.create_subscription(Clock, '/clock', self.clock_callback, CLOCK_QOS)
+        self.get_logger().info(f'virtual centre of {scenario.name!r}, {self.lead} steps ahead of /clock')
+
+    def clock_callback(self, msg: Clock) -> None:
+        last = step_of(stamp_ns(msg.clock), self.period_ns) + self.lead
+        while self.next_step <= last:
+            k = self.next_step
+            t_ns = k * self.period_ns
+            self.publisher.publish(reference_to_msg(self.centre.reference(t_ns * 1e-9), k, t_ns))
+            self.next_step += 1
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    try:
+        node = VirtualCenterNode()
+    except (FormationError, ParameterException) as err:
+        print(f'virtual_center: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(2)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,477 @@
+"""The unicycle simulator node: every robot of a scenario, /clock, odometry and /perturb.
+
+Two modes (parameter ``lockstep``):
+
+* real time: a steady-clock timer at ``rate`` Hz advances simulation time with the wall clock
+  (times ``real_time_factor``), moves every robot exactly along the arc of its latest held
+  command (a command takes effect at its arrival time), and publishes /clock and
+  /robot{i}/odom. A robot whose last command is older than ``cmd_timeout`` is stopped.
+* lockstep: step k+1 is computed only when every robot's StepCommand for step k has arrived;
+  then /clock and every odometry of step k+1 go out. ``real_time_factor`` 0 runs as fast as
+  possible, r > 0 paces the run at r times real time. If a participant disappears the run
+  stops after ``step_timeout`` with a message naming who is missing.
+
+In both modes simulation time starts at 0 when every node the simulator waits for is in the
+graph and matched (the start-up gate, see docs/nodes.md), scheduled perturbations act on the
+first state at or after their time, and /perturb displaces a robot (real time: at once;
+lockstep: at the next step boundary, replying once it took effect).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import rclpy
+from formation_msgs.msg import PerturbationEvent, StepCommand
+from formation_msgs.srv import Perturb
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from formation_ctrl.errors import ScenarioError
+from formation_ctrl.qos import CLOCK_QOS, STACK_QOS
+from formation_ctrl.ros_convert import fill_odometry, time_msg
+from formation_ctrl.scenario import Scenario, load_scenario
+
+from .errors import PerturbationError
+from .fleet import Fleet, check_perturbation
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_PARTICIPANT_MISSING = 3
+
+
+def _descriptor(text: str, kind: int) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, type=kind)
+
+
+class UnicycleSimNode(Node):
+    """Simulates every robot of a scenario (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__('unicycle_sim')
+        p = ParameterType
+        self.declare_parameter('scenario', '', _descriptor('scenario YAML file', p.PARAMETER_STRING))
+        self.declare_parameter('lockstep', False, _descriptor('lockstep stepping', p.PARAMETER_BOOL))
+        self.declare_parameter(
+            'rate', 0.0, _descriptor('real-time tick rate [Hz]; 0 = control rate', p.PARAMETER_DOUBLE)
+        )
+        self.declare_parameter(
+            'real_time_factor',
+            1.0,
+            _descriptor('pace [sim s per wall s]; lockstep: 0 = as fast as possible', p.PARAMETER_DOUBLE),
+        )
+        self.declare_parameter(
+            'duration', 0.0, _descriptor('run length [s]; 0 = the scenario duration', p.PARAMETER_DOUBLE)
+        )
+        self.declare_parameter(
+            'cmd_timeout', 0.5, _descriptor('real time: stop a robot after [s] without command', p.PARAMETER_DOUBLE)
+        )
+        self.declare_parameter(
+            'wait_for_stack',
+            True,
+            _descriptor('start only when every controller and /virtual_center is up', p.PARAMETER_BOOL),
+        )
+        self.declare_parameter(
+            'wait_for_nodes',
+            [''],
+            _descriptor('further node names to wait for before starting, e.g. /recorder', p.PARAMETER_STRING_ARRAY),
+        )
+        self.declare_parameter(
+            'startup_timeout', 120.0, _descriptor('give up waiting for the stack after [s]', p.PARAMETER_DOUBLE)
+        )
+        self.declare_parameter(
+            'step_timeout', 10.0, _descriptor('lockstep: give up on a step after [s] (wall)', p.PARAMETER_DOUBLE)
+        )
+        self.declare_parameter(
+            'progress_period', 2.0, _descriptor('log progress every [s] (wall); 0 = never', p.PARAMETER_DOUBLE)
+        )
+        self.exit_code = EXIT_OK
+        self.scenario = self._load()
+        self._configure()
+
+    # -- set-up ----------------------------------------------------------------------------
+    def _load(self) -> Scenario:
+        path = self.get_parameter('scenario').value
+        if not path:
+            raise ScenarioError('parameter scenario: no scenario file given (-p scenario:=FILE)')
+        return load_scenario(path)
+
+    def _param(self, name: str) -> object:
+        return self.get_parameter(name).value
+
+    def _configure(self) -> None:
+        sc = self.scenario
+        self.lockstep = bool(self._param('lockstep'))
+        rate = float(self._param('rate')) or sc.control_rate
+        rtf = float(self._param('real_time_factor'))
+        duration = float(self._param('duration')) or sc.duration
+        for name, value, ok in (
+            ('rate', rate, rate > 0.0 and math.isfinite(rate)),
+            ('real_time_factor', rtf, rtf >= 0.0 and math.isfinite(rtf) and (self.lockstep or rtf > 0)),
+            ('duration', duration, duration > 0.0 and math.isfinite(duration)),
+        ):
+            if not ok:
+                raise ScenarioError(f'parameter {name}: invalid value {value!r}')
+        self.rate = rate
+        self.rtf = rtf
+        self.duration = duration
+        self.period_ns = sc.period_ns
+        self.final_step = math.ceil(round(duration * 1e9) / self.period_ns)
+        self.cmd_timeout = float(self._param('cmd_timeout'))
+        self.ids = sc.robot_ids
+        self.fleet = Fleet(self.ids, [[r.initial_pose[k] for r in sc.robots] for k in range(3)])
+        self.scheduled = sorted(sc.perturbations, key=lambda q: q.time)
+        self.scheduled_steps = sc.perturbation_steps()
+        self.queued: list[tuple[int, float, float, float, Future | None]] = []
+        self.wait_nodes = [n for n in self._param('wait_for_nodes') if n]
+        if self._param('wait_for_stack'):
+            self.wait_nodes += [f'/robot{i}/controller' for i in self.ids] + ['/virtual_center']
+        self.wait_nodes = list(dict.fromkeys(self.wait_nodes))
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.started = False
+        self.finished = False
+        self.k = 0
+        self.t_ns = 0
+        self.steps_done = 0
+
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
+        self.event_pub = self.create_publisher(PerturbationEvent, '/perturbations', STACK_QOS)
+        self.odom_pubs = {i: self.create_publisher(Odometry, f'/robot{i}/odom', STACK_QOS) for i in self.ids}
+        self.odom_msgs = {}
+        for i in self.ids:
+            msg = Odometry()
+            msg.header.frame_id = 'world'
+            msg.child_frame_id = f'robot{i}/base_link'
+            self.odom_msgs[i] = msg
+        self.pending: dict[int, tuple[float, float]] = {}
+        self.cmd_subs = []
+        for i in self.ids:
+            if self.lockstep:
+                sub = self.create_subscription(
+                    StepCommand, f'/robot{i}/step_cmd', self.step_command_callback, STACK_QOS
+                )
+            else:
+                sub = self.create_subscription(
+                    Twist, f'/robot{i}/cmd_vel', lambda msg, i=i: self.cmd_vel_callback(msg, i), STACK_QOS
+                )
+            self.cmd_subs.append(sub)
+        self.last_cmd: dict[int, float] = {}
+        self.stopped_robots: set[int] = set()
+        self.bad_command_logged: set[int] = set()
+        self.create_service(Perturb, '/perturb', self.perturb_callback)
+        self.gate_since = self.steady.now().nanoseconds
+        self.gate_timer = self.create_timer(0.02, self.gate_callback, clock=self.steady)
+        progress = float(self._param('progress_period'))
+        if progress > 0:
+            self.create_timer(progress, self.progress_callback, clock=self.steady)
+        self.create_timer(0.25, self.watchdog_callback, clock=self.steady)
+        self.pace_timer = None
+        self.tick_timer = None
+        self._publish_clock(0)
+        self.get_logger().info(
+            f'scenario {sc.name!r}: {len(self.ids)} robots, '
+            f'{"lockstep" if self.lockstep else "real time"}, {duration:g} s at '
+            f'{sc.control_rate:g} Hz control; waiting for {", ".join(self.wait_nodes) or "nobody"}'
+        )
+
+    # -- start-up gate ---------------------------------------------------------------------
+    def _missing_nodes(self) -> list[str]:
+        present = {
+            (ns.rstrip('/') + '/' + name) for name, ns in self.get_node_names_and_namespaces()
+        }
+        return [n for n in self.wait_nodes if n not in present]
+
+    def _unmatched(self) -> list[str]:
+        unmatched = []
+        for pub in (self.clock_pub, self.event_pub, *self.odom_pubs.values()):
+            if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
+                unmatched.append(pub.topic_name)
+        for i, sub in zip(self.ids, self.cmd_subs, strict=True):
+            if f'/robot{i}/controller' in self.wait_nodes and sub.get_publisher_count() < 1:
+                unmatched.append(sub.topic_name)
+        return unmatched
+
+    def gate_callback(self) -> None:
+        missing = self._missing_nodes()
+        unmatched = [] if missing else self._unmatched()
+        if not missing and not unmatched:
+            self.gate_timer.cancel()
+            self._start()
+            return
+        waited = (self.steady.now().nanoseconds - self.gate_since) * 1e-9
+        if waited > float(self._param('startup_timeout')):
+            self._fail(
+                EXIT_PARTICIPANT_MISSING,
+                f'start-up: gave up after {waited:.0f} s; not in the graph: '
+                f'{", ".join(missing) or "-"}; not matched yet: {", ".join(unmatched) or "-"}',
+            )
+
+    def _start(self) -> None:
+        self.started = True
+        self.wall_start = self.steady.now().nanoseconds
+        self.last_progress_wall = self.wall_start
+        self.last_step_wall = self.wall_start
+        self.get_logger().info('every participant is up: the run starts (t = 0)')
+        if self.lockstep:
+            self._publish_step()
+        else:
+            self._publish_state(0)
+            self.tick_timer = self.create_timer(1.0 / (self.rate * self.rtf), self.tick_callback, clock=self.steady)
+
+    # -- publishing ------------------------------------------------------------------------
+    def _publish_clock(self, t_ns: int) -> None:
+        msg = ClockMsg()
+        msg.clock = time_msg(t_ns)
+        self.clock_pub.publish(msg)
+
+    def _publish_state(self, t_ns: int) -> None:
+        self.t_ns = t_ns
+        self._publish_clock(t_ns)
+        poses = self.fleet.poses
+        commands = self.fleet.commands
+        for col, i in enumerate(self.ids):
+            msg = fill_odometry(self.odom_msgs[i], t_ns, poses[:, col], commands[0, col], commands[1, col])
+            self.odom_pubs[i].publish(msg)
+
+    def _apply(self, robot_id: int, dx: float, dy: float, dtheta: float, source: str) -> tuple:
+        pose = self.fleet.displace(robot_id, dx, dy, dtheta)
+        event = PerturbationEvent(
+            robot_id=robot_id,
+            step=self.k,
+            dx=dx,
+            dy=dy,
+            dtheta=dtheta,
+            x=float(pose[0]),
+            y=float(pose[1]),
+            theta=float(pose[2]),
+            source=source,
+        )
+        event.header.stamp = time_msg(self.t_ns)
+        event.header.frame_id = 'world'
+        self.event_pub.publish(event)
+        self.get_logger().info(
+            f'{source} perturbation of robot {robot_id} by ({dx:g}, {dy:g}, {dtheta:g}) '
+            f'at t = {self.t_ns * 1e-9:.3f} s -> pose ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})'
+        )
+        return pose
+
+    # -- lockstep --------------------------------------------------------------------------
+    def _publish_step(self) -> None:
+        """Apply what acts on step k (scheduled, then requested perturbations) and publish it."""
+        self.t_ns = self.k * self.period_ns
+        for q in self.scheduled_steps.get(self.k, ()):
+            self._apply(q.robot, q.dx, q.dy, q.dtheta, 'scheduled')
+        self._apply_queued()
+        self._publish_state(self.t_ns)
+        self.last_step_wall = self.steady.now().nanoseconds
+
+    def _apply_queued(self) -> None:
+        queued, self.queued = self.queued, []
+        for robot_id, dx, dy, dtheta, future in queued:
+            pose = self._apply(robot_id, dx, dy, dtheta, 'service')
+            if future is not None:
+                future.set_result((pose, self.t_ns * 1e-9))
+
+    def step_command_callback(self, msg: StepCommand) -> None:
+        if not self.started or self.finished or msg.step != self.k:
+            return
+        if msg.robot_id not in self.fleet.robot_ids:
+            return
+        if not (math.isfinite(msg.v) and math.isfinite(msg.omega)):
+            self._fail(
+                EXIT_BAD_INPUT,
+                f'robot {msg.robot_id} sent a non-finite command v={msg.v!r}, '
+                f'omega={msg.omega!r} for step {msg.step}',
+            )
+            return
+        self.pending[msg.robot_id] = (msg.v, msg.omega)
+        if len(self.pending) == len(self.ids):
+            self._advance_when_due()
+
+    def _advance_when_due(self) -> None:
+        if self.rtf > 0.0:
+            due = self.wall_start + ((self.k + 1) * self.period_ns) / self.rtf
+            wait_ns = due - self.steady.now().nanoseconds
+            if wait_ns > 0:
+                self.pace_timer = self.create_timer(wait_ns * 1e-9, self.pace_callback, clock=self.steady)
+                return
+        self._advance()
+
+    def pace_callback(self) -> None:
+        if self.pace_timer is not None:
+            self.destroy_timer(self.pace_timer)
+            self.pace_timer = None
+        self._advance()
+
+    def _advance(self) -> None:
+        commands = [[self.pending[i][k] for i in self.ids] for k in range(2)]
+        self.pending = {}
+        self.fleet.step(commands, self.period_ns * 1e-9)
+        self.k += 1
+        self.steps_done += 1
+        self._publish_step()
+        if self.k >= self.final_step:
+            self._finish()
+
+    # -- real time -------------------------------------------------------------------------
+    def _now_s(self) -> float:
+        return (self.steady.now().nanoseconds - self.wall_start) * self.rtf * 1e-9
+
+    def cmd_vel_callback(self, msg: Twist, robot_id: int) -> None:
+        if not self.started or self.finished:
+            return
+        v, omega = msg.linear.x, msg.angular.z
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            if robot_id not in self.bad_command_logged:
+                self.bad_command_logged.add(robot_id)
+                self.get_logger().error(
+                    f'robot {robot_id}: ignoring non-finite command v={v!r}, omega={omega!r}'
+                )
+            return
+        t = self._now_s()
+        self.fleet.set_command(robot_id, v, omega, t)
+        self.last_cmd[robot_id] = t
+        if robot_id in self.stopped_robots:
+            self.stopped_robots.discard(robot_id)
+            self.get_logger().info(f'robot {robot_id}: commands again, moving')
+
+    def tick_callback(self) -> None:
+        t = self._now_s()
+        t_ns = int(round(t * 1e9))
+        for i in self.ids:
+            last = self.last_cmd.get(i)
+            if last is not None and i not in self.stopped_robots and t - last > self.cmd_timeout:
+                self.fleet.set_command(i, 0.0, 0.0, last + self.cmd_timeout)
+                self.stopped_robots.add(i)
+                self.get_logger().warn(
+                    f'robot {i}: no command for {self.cmd_timeout:g} s, stopped (cmd_timeout)'
+                )
+        self.fleet.advance_all(t)
+        self.t_ns = t_ns
+        while self.scheduled and self.scheduled[0].time <= t:
+            q = self.scheduled.pop(0)
+            self._apply(q.robot, q.dx, q.dy, q.dtheta, 'scheduled')
+        self.k = t_ns // self.period_ns
+        self.steps_done += 1
+        self._publish_state(t_ns)
+        if t >= self.duration:
+            self._finish()
+
+    # -- service ---------------------------------------------------------------------------
+    async def perturb_callback(self, request: Perturb.Request, response: Perturb.Response):
+        try:
+            robot_id, dx, dy, dtheta = check_perturbation(
+                self.ids, request.robot_id, request.dx, request.dy, request.dtheta
+            )
+        except PerturbationError as err:
+            response.success = False
+            response.message = f'rejected: {err}; nothing changed'
+            return response
+        if self.finished:
+            response.success = False
+            response.message = 'rejected: the run has ended; nothing changed'
+            return response
+        if self.lockstep or not self.started:
+            future = Future()
+            self.queued.append((robot_id, dx, dy, dtheta, future))
+            applied = await future
+            if applied is None:
+                response.success = False
+                response.message = 'rejected: the run ended before the displacement took effect'
+                return response
+            pose, t = applied
+            when = f'to the state of step {self.k}'
+        else:
+            t = self._now_s()
+            self.fleet.advance_robot(robot_id, t)
+            self.t_ns = int(round(t * 1e9))
+            pose = self._apply(robot_id, dx, dy, dtheta, 'service')
+            when = 'at once'
+        response.x, response.y, response.theta = (float(v) for v in pose)
+        response.time = float(t)
+        response.success = True
+        response.message = (
+            f'robot {robot_id} displaced by ({dx:g}, {dy:g}, {dtheta:g}) {when} at t = {t:.3f} s; '
+            f'new pose ({pose[0]:.4f}, {pose[1]:.4f}, {pose[2]:.4f})'
+        )
+        return response
+
+    # -- supervision -----------------------------------------------------------------------
+    def progress_callback(self) -> None:
+        if not self.started or self.finished:
+            return
+        now = self.steady.now().nanoseconds
+        wall = (now - self.wall_start) * 1e-9
+        t = self.t_ns * 1e-9
+        self.get_logger().info(
+            f'progress: t = {t:.2f} / {self.duration:g} s ({100 * t / self.duration:.0f} %), '
+            f'{self.steps_done / max(wall, 1e-9):.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f}'
+        )
+
+    def watchdog_callback(self) -> None:
+        if not self.lockstep or not self.started or self.finished:
+            return
+        waited = (self.steady.now().nanoseconds - self.last_step_wall) * 1e-9
+        if waited <= float(self._param('step_timeout')) or self.pace_timer is not None:
+            return
+        robots = [i for i in self.ids if i not in self.pending]
+        absent = [n for n in self._missing_nodes()]
+        self._fail(
+            EXIT_PARTICIPANT_MISSING,
+            f'step {self.k} (t = {self.k * self.period_ns * 1e-9:.3f} s): no command from '
+            f'robot(s) {", ".join(map(str, robots))} for {waited:.1f} s; '
+            f'not in the graph: {", ".join(absent) or "nobody (alive but silent)"}',
+        )
+
+    def _fail(self, code: int, message: str) -> None:
+        self.get_logger().error(message)
+        self.exit_code = code
+        self._stop()
+
+    def _finish(self) -> None:
+        wall = (self.steady.now().nanoseconds - self.wall_start) * 1e-9
+        t = self.t_ns * 1e-9
+        self.get_logger().info(
+            f'run complete: t = {t:.3f} s, {self.steps_done} steps in {wall:.2f} s wall '
+            f'({self.steps_done / max(wall, 1e-9):.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f})'
+        )
+        self._stop()
+
+    def _stop(self) -> None:
+        self.finished = True
+        for *_request, future in self.queued:
+            if future is not None and not future.done():
+                future.set_result(None)
+        self.queued = []
+        self.context.try_shutdown()
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    try:
+        node = UnicycleSimNode()
+    except (ScenarioError, ParameterException) as err:
+        print(f'unicycle_sim: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(EXIT_BAD_INPUT)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        code = node.exit_code
+        node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
+
+
+if __name__ == '__main__':
+    main()
