@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError
 from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
 
 from formation_ctrl.scenario import Scenario
+from formation_msgs.msg import ControllerStatus, PerturbationEvent, StepCommand, TrackingError
 
 from .conftest import SCRIPTS, Probe, Stack
 
@@ -48,29 +49,66 @@ def start_stack(
 
 
 class StackRecorder:
-    """Collects odometry, tracking errors, commands and status of every robot in the probe."""
+    """Collects (raw) odometry, tracking errors, commands, status and perturbation events."""
 
     def __init__(self, probe: Probe, robot_ids: tuple[int, ...], lockstep: bool) -> None:
         self.ids = robot_ids
-        self.odom = {i: probe.collect(Odometry, f'/robot{i}/odom', depth=100) for i in robot_ids}
-        self.errors = {
-            i: probe.collect(TrackingError, f'/robot{i}/tracking_error', depth=100)
-            for i in robot_ids
+        depth = 100_000
+
+        def raw(msg_type: type, topic: str) -> list:
+            return probe.collect(msg_type, topic, raw=True, depth=depth)
+
+        self.raw = {}
+        for i in robot_ids:
+            self.raw[f'/robot{i}/odom'] = raw(Odometry, f'/robot{i}/odom')
+            self.raw[f'/robot{i}/tracking_error'] = raw(TrackingError, f'/robot{i}/tracking_error')
+            self.raw[f'/robot{i}/status'] = raw(ControllerStatus, f'/robot{i}/status')
+            if lockstep:
+                self.raw[f'/robot{i}/step_cmd'] = raw(StepCommand, f'/robot{i}/step_cmd')
+        self.raw['/perturbations'] = raw(PerturbationEvent, '/perturbations')
+        self.types = {
+            'odom': Odometry,
+            'tracking_error': TrackingError,
+            'status': ControllerStatus,
+            'step_cmd': StepCommand,
+            'perturbations': PerturbationEvent,
         }
-        self.status = {
-            i: probe.collect(ControllerStatus, f'/robot{i}/status', depth=100) for i in robot_ids
-        }
-        if lockstep:
-            self.commands = {
-                i: probe.collect(StepCommand, f'/robot{i}/step_cmd', depth=100) for i in robot_ids
-            }
+
+    def messages(self, topic: str) -> list:
+        msg_type = self.types[topic.rsplit('/', 1)[1]]
+        return [deserialize_message(b, msg_type) for b in self.raw[topic]]
 
     def poses(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(t (K,), poses (K, 3))`` of robot i from its odometry (heading unwrapped)."""
-        msgs = self.odom[i]
-        t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
+        """``(t (K,) [s], poses (K, 3))`` of robot i from its odometry (heading unwrapped)."""
+        msgs = self.messages(f'/robot{i}/odom')
+        t = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) * 1e-9 for m in msgs])
         xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in msgs])
         yaw = np.unwrap(
             [2 * np.arctan2(m.pose.pose.orientation.z, m.pose.pose.orientation.w) for m in msgs]
         )
-        return t, np.column_stack((xy, yaw))
+        return t, np.column_stack((xy, yaw)).reshape(-1, 3)
+
+    def errors(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(steps (K,), e (K, 2) [m])`` robot i published."""
+        msgs = self.messages(f'/robot{i}/tracking_error')
+        return np.array([m.step for m in msgs]), np.array([(m.ex, m.ey) for m in msgs])
+
+
+def run_to_end(
+    stack: Stack, probe: Probe, timeout: float, recorder: StackRecorder, odom_count: int | None
+) -> int:
+    """Spin the probe until the simulator exits and, if ``odom_count`` is given, until every
+    robot's odometry count reached it; return the simulator's exit code."""
+    sim = stack.procs['sim']
+    probe.wait_for(lambda: sim.poll() is not None, timeout, 'the simulator to finish the run')
+    if odom_count is not None:
+        probe.wait_for(
+            lambda: all(
+                len(recorder.raw[f'/robot{i}/{topic}']) >= odom_count
+                for i in recorder.ids
+                for topic in ('odom', 'tracking_error')
+            ),
+            10,
+            f'{odom_count} odometry and tracking-error messages per robot',
+        )
+    return sim.returncode

@@ -86,7 +86,11 @@ class ControllerConfig:
 
     @classmethod
     def from_scenario(
-        cls, scenario: Scenario, robot_id: int, stale_after: float = 0.25, limits: Limits | None = None
+        cls,
+        scenario: Scenario,
+        robot_id: int,
+        stale_after: float = 0.25,
+        limits: Limits | None = None,
     ) -> ControllerConfig:
         """Extract what robot ``robot_id`` may know from a whole scenario (a FormationError
         names an unknown robot)."""
@@ -239,5 +243,12 @@ class RobotController:
             sx, sy = ex - float(other[0]), ey - float(other[1])
             share += 0.5 * (c.c_x * sx * sx + c.c_y * sy * sy)
         return Command(
-            v, omega, v_law, omega_law, mu_i, 0.5 * share, missing, (v, omega) != (v_law, omega_law)
+            v,
+            omega,
+            v_law,
+            omega_law,
+            mu_i,
+            0.5 * share,
+            missing,
+            (v, omega) != (v_law, omega_law),
         )

@@ -22,13 +22,14 @@ import sys
 
 import numpy as np
 import rclpy
-from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+
+from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
 
 from .controller_core import (
     Command,
@@ -39,7 +40,7 @@ from .controller_core import (
     step_of,
 )
 from .errors import FormationError
-from .qos import STACK_QOS
+from .qos import LATEST_QOS, STACK_QOS
 from .ros_convert import odometry_pose, reference_from_msg, stamp_ns, time_msg, tracking_error_msg
 from .scenario import load_scenario
 from .trajectory import Reference
@@ -54,22 +55,44 @@ class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__('controller')
         p = ParameterType
-        self.declare_parameter('scenario', '', ParameterDescriptor(description='scenario YAML file', type=p.PARAMETER_STRING))
-        self.declare_parameter('robot_id', 0, ParameterDescriptor(description='this robot, 1..n', type=p.PARAMETER_INTEGER))
-        self.declare_parameter('lockstep', False, ParameterDescriptor(description='lockstep stepping', type=p.PARAMETER_BOOL))
+        self.declare_parameter(
+            'scenario',
+            '',
+            ParameterDescriptor(description='scenario YAML file', type=p.PARAMETER_STRING),
+        )
+        self.declare_parameter(
+            'robot_id',
+            0,
+            ParameterDescriptor(description='this robot, 1..n', type=p.PARAMETER_INTEGER),
+        )
+        self.declare_parameter(
+            'lockstep',
+            False,
+            ParameterDescriptor(description='lockstep stepping', type=p.PARAMETER_BOOL),
+        )
         self.declare_parameter(
             'stale_after',
             0.25,
-            ParameterDescriptor(description='real time: drop a silent neighbour after [s]', type=p.PARAMETER_DOUBLE),
+            ParameterDescriptor(
+                description='real time: drop a silent neighbour after [s]', type=p.PARAMETER_DOUBLE
+            ),
         )
         self.declare_parameter(
-            'v_max', 0.0, ParameterDescriptor(description='|v| limit [m/s]; 0 = none', type=p.PARAMETER_DOUBLE)
+            'v_max',
+            0.0,
+            ParameterDescriptor(description='|v| limit [m/s]; 0 = none', type=p.PARAMETER_DOUBLE),
         )
         self.declare_parameter(
-            'omega_max', 0.0, ParameterDescriptor(description='|omega| limit [rad/s]; 0 = none', type=p.PARAMETER_DOUBLE)
+            'omega_max',
+            0.0,
+            ParameterDescriptor(
+                description='|omega| limit [rad/s]; 0 = none', type=p.PARAMETER_DOUBLE
+            ),
         )
         self.declare_parameter(
-            'publish_status', True, ParameterDescriptor(description='publish ControllerStatus', type=p.PARAMETER_BOOL)
+            'publish_status',
+            True,
+            ParameterDescriptor(description='publish ControllerStatus', type=p.PARAMETER_BOOL),
         )
         self.config = self._load_config()
         self.core = RobotController(self.config)
@@ -79,21 +102,29 @@ class ControllerNode(Node):
         self.refs: dict[int, Reference] = {}
         self.waiting_odom: list[tuple[int, int, float, float, float]] = []
         self.pending: ErrorSample | None = None
-        self.neighbour_steps: dict[int, dict[int, np.ndarray]] = {j: {} for j in self.config.neighbours}
+        self.neighbour_steps: dict[int, dict[int, np.ndarray]] = {
+            j: {} for j in self.config.neighbours
+        }
         self.neighbour_latest: dict[int, tuple[float, np.ndarray]] = {}
         self.stale: set[int] = set()
+        self.ever_stale: set[int] = set()
         self.first_t: float | None = None
         self.pending_ns = 0
 
         i = self.config.robot_id
-        self.error_pub = self.create_publisher(TrackingError, f'/robot{i}/tracking_error', STACK_QOS)
+        self.error_pub = self.create_publisher(
+            TrackingError, f'/robot{i}/tracking_error', STACK_QOS
+        )
         self.status_pub = self.create_publisher(ControllerStatus, f'/robot{i}/status', STACK_QOS)
         if self.lockstep:
             self.cmd_pub = self.create_publisher(StepCommand, f'/robot{i}/step_cmd', STACK_QOS)
         else:
             self.cmd_pub = self.create_publisher(Twist, f'/robot{i}/cmd_vel', STACK_QOS)
-        self.create_subscription(Odometry, f'/robot{i}/odom', self.odom_callback, STACK_QOS)
-        self.create_subscription(VirtualCenter, '/virtual_center', self.reference_callback, STACK_QOS)
+        odom_qos = STACK_QOS if self.lockstep else LATEST_QOS
+        self.create_subscription(Odometry, f'/robot{i}/odom', self.odom_callback, odom_qos)
+        self.create_subscription(
+            VirtualCenter, '/virtual_center', self.reference_callback, STACK_QOS
+        )
         for j in self.config.neighbours:
             self.create_subscription(
                 TrackingError, f'/robot{j}/tracking_error', self.neighbour_callback, STACK_QOS
@@ -113,7 +144,9 @@ class ControllerNode(Node):
         limits = Limits(v_max if v_max > 0 else math.inf, omega_max if omega_max > 0 else math.inf)
         stale_after = float(self.get_parameter('stale_after').value)
         if not (stale_after > 0 and math.isfinite(stale_after)):
-            raise FormationError(f'parameter stale_after: must be a positive number, got {stale_after!r}')
+            raise FormationError(
+                f'parameter stale_after: must be a positive number, got {stale_after!r}'
+            )
         return ControllerConfig.from_scenario(load_scenario(path), robot_id, stale_after, limits)
 
     # -- inputs ----------------------------------------------------------------------------
@@ -142,7 +175,9 @@ class ControllerNode(Node):
         self.neighbour_latest[j] = (stamp_ns(msg.header.stamp) * 1e-9, e)
         if j in self.stale:
             self.stale.discard(j)
-            self.get_logger().info(f'neighbour {j} is back: its coupling term is used again')
+            self.get_logger().info(
+                f'neighbour {j} is back: its coupling term is used again', once=True
+            )
         if self.pending is not None:
             self._try_command(force=False)
 
@@ -187,10 +222,13 @@ class ControllerNode(Node):
                     errors[j] = latest[1]
             elif j not in self.stale:
                 self.stale.add(j)
-                self.get_logger().warn(
-                    f'neighbour {j}: no tracking error for more than {self.config.stale_after:g} s; '
-                    'leaving its coupling term out until it is heard again'
-                )
+                if j not in self.ever_stale:
+                    self.ever_stale.add(j)
+                    self.get_logger().warn(
+                        f'neighbour {j}: no tracking error for more than '
+                        f'{self.config.stale_after:g} s; leaving its coupling term out until it '
+                        'is heard again (logged once)'
+                    )
         return errors
 
     def _try_command(self, force: bool) -> None:

@@ -11,8 +11,9 @@ import argparse
 import sys
 
 import rclpy
-from formation_msgs.srv import Perturb
 from rclpy.executors import ExternalShutdownException
+
+from formation_msgs.srv import Perturb
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:
@@ -38,7 +39,9 @@ def main(argv: list[str] | None = None) -> None:
         if not client.wait_for_service(timeout_sec=args.timeout):
             print(f'perturb: no /perturb service within {args.timeout:g} s', file=sys.stderr)
         else:
-            request = Perturb.Request(robot_id=args.robot, dx=args.dx, dy=args.dy, dtheta=args.dtheta)
+            request = Perturb.Request(
+                robot_id=args.robot, dx=args.dx, dy=args.dy, dtheta=args.dtheta
+            )
             future = client.call_async(request)
             rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
             reply = future.result()
@@ -47,7 +50,10 @@ def main(argv: list[str] | None = None) -> None:
             else:
                 print(f'success={reply.success} message={reply.message!r}')
                 if reply.success:
-                    print(f'pose x={reply.x:.6f} y={reply.y:.6f} theta={reply.theta:.6f} t={reply.time:.3f}')
+                    print(
+                        f'pose x={reply.x:.6f} y={reply.y:.6f} theta={reply.theta:.6f} '
+                        f't={reply.time:.3f}'
+                    )
                 code = 0 if reply.success else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -3,10 +3,13 @@
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Stack topics: reliable, and transient local so that a late-matching subscriber (a recorder,
-#: a neighbour that discovered us a moment later) still receives the first messages.
+#: a neighbour that discovered us a moment later) still receives the first messages. The
+#: history is deep because a reliable KEEP_LAST writer drops samples a slow reader (a
+#: recorder on a busy machine) has not acknowledged once the history is full: 1000 samples
+#: are 5 s of a 200 Hz topic.
 STACK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=100,
+    depth=1000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
@@ -15,6 +18,15 @@ STACK_QOS = QoSProfile(
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: Real-time inputs where only the newest sample matters (a controller's odometry, the
+#: simulator's commands): a backlog would feed the loop stale data.
+LATEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -11,8 +11,9 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from formation_msgs.msg import TrackingError, VirtualCenter
 from nav_msgs.msg import Odometry
+
+from formation_msgs.msg import TrackingError, VirtualCenter
 
 from .trajectory import Reference
 

@@ -3,21 +3,23 @@
 For every control step k it publishes the virtual-centre state at t_k = k * period with its
 first and second time derivatives (formation_msgs/VirtualCenter), which each robot combines
 with its own offset l_i^d(t) into p_i^d, v_i^d and omega_i^d. It follows /clock and keeps
-``lead_steps`` steps ahead of it, so a controller has the reference of step k before the
+``lead_time`` seconds ahead of it, so a controller has the reference of step k before the
 odometry of step k arrives (in lockstep this keeps the reference off the critical path).
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 import rclpy
-from formation_msgs.msg import VirtualCenter
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+
+from formation_msgs.msg import VirtualCenter
 
 from .controller_core import step_of
 from .errors import FormationError
@@ -33,26 +35,35 @@ class VirtualCenterNode(Node):
         super().__init__('virtual_center')
         p = ParameterType
         self.declare_parameter(
-            'scenario', '', ParameterDescriptor(description='scenario YAML file', type=p.PARAMETER_STRING)
+            'scenario',
+            '',
+            ParameterDescriptor(description='scenario YAML file', type=p.PARAMETER_STRING),
         )
         self.declare_parameter(
-            'lead_steps',
-            2,
-            ParameterDescriptor(description='publish this many steps ahead of /clock', type=p.PARAMETER_INTEGER),
+            'lead_time',
+            0.1,
+            ParameterDescriptor(
+                description='publish references this far [s] ahead of /clock; must exceed the '
+                'simulator clock_period',
+                type=p.PARAMETER_DOUBLE,
+            ),
         )
         path = self.get_parameter('scenario').value
         if not path:
             raise FormationError('parameter scenario: no scenario file given (-p scenario:=FILE)')
-        self.lead = int(self.get_parameter('lead_steps').value)
-        if self.lead < 1:
-            raise FormationError(f'parameter lead_steps: must be >= 1, got {self.lead}')
+        lead_time = float(self.get_parameter('lead_time').value)
         scenario = load_scenario(path)
+        if not (lead_time > 0 and math.isfinite(lead_time)):
+            raise FormationError(f'parameter lead_time: must be > 0 [s], got {lead_time!r}')
+        self.lead = math.ceil(lead_time * 1e9 / scenario.period_ns)
         self.centre = scenario.virtual_centre
         self.period_ns = scenario.period_ns
         self.next_step = 0
         self.publisher = self.create_publisher(VirtualCenter, '/virtual_center', STACK_QOS)
         self.create_subscription(Clock, '/clock', self.clock_callback, CLOCK_QOS)
-        self.get_logger().info(f'virtual centre of {scenario.name!r}, {self.lead} steps ahead of /clock')
+        self.get_logger().info(
+            f'virtual centre of {scenario.name!r}, {self.lead} steps ahead of /clock'
+        )
 
     def clock_callback(self, msg: Clock) -> None:
         last = step_of(stamp_ns(msg.clock), self.period_ns) + self.lead

@@ -36,7 +36,9 @@ def check_perturbation(
         raise PerturbationError(f'unknown robot {robot_id} (this simulation has robots {known})')
     values = []
     for name, value in (('dx', dx), ('dy', dy), ('dtheta', dtheta)):
-        if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        if isinstance(value, bool) or not isinstance(
+            value, int | float | np.integer | np.floating
+        ):
             raise PerturbationError(f'{name}={value!r} is not a number')
         if not math.isfinite(float(value)):
             raise PerturbationError(f'{name}={value!r} is not a finite number')

@@ -23,12 +23,11 @@ import math
 import sys
 
 import rclpy
-from formation_msgs.msg import PerturbationEvent, StepCommand
-from formation_msgs.srv import Perturb
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -36,9 +35,11 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from formation_ctrl.errors import ScenarioError
-from formation_ctrl.qos import CLOCK_QOS, STACK_QOS
+from formation_ctrl.qos import CLOCK_QOS, LATEST_QOS, STACK_QOS
 from formation_ctrl.ros_convert import fill_odometry, time_msg
 from formation_ctrl.scenario import Scenario, load_scenario
+from formation_msgs.msg import PerturbationEvent, StepCommand
+from formation_msgs.srv import Perturb
 
 from .errors import PerturbationError
 from .fleet import Fleet, check_perturbation
@@ -58,40 +59,71 @@ class UnicycleSimNode(Node):
     def __init__(self) -> None:
         super().__init__('unicycle_sim')
         p = ParameterType
-        self.declare_parameter('scenario', '', _descriptor('scenario YAML file', p.PARAMETER_STRING))
-        self.declare_parameter('lockstep', False, _descriptor('lockstep stepping', p.PARAMETER_BOOL))
         self.declare_parameter(
-            'rate', 0.0, _descriptor('real-time tick rate [Hz]; 0 = control rate', p.PARAMETER_DOUBLE)
+            'scenario', '', _descriptor('scenario YAML file', p.PARAMETER_STRING)
+        )
+        self.declare_parameter(
+            'lockstep', False, _descriptor('lockstep stepping', p.PARAMETER_BOOL)
+        )
+        self.declare_parameter(
+            'rate',
+            0.0,
+            _descriptor('real-time tick rate [Hz]; 0 = control rate', p.PARAMETER_DOUBLE),
         )
         self.declare_parameter(
             'real_time_factor',
             1.0,
-            _descriptor('pace [sim s per wall s]; lockstep: 0 = as fast as possible', p.PARAMETER_DOUBLE),
+            _descriptor(
+                'pace [sim s per wall s]; lockstep: 0 = as fast as possible', p.PARAMETER_DOUBLE
+            ),
         )
         self.declare_parameter(
-            'duration', 0.0, _descriptor('run length [s]; 0 = the scenario duration', p.PARAMETER_DOUBLE)
+            'duration',
+            0.0,
+            _descriptor('run length [s]; 0 = the scenario duration', p.PARAMETER_DOUBLE),
         )
         self.declare_parameter(
-            'cmd_timeout', 0.5, _descriptor('real time: stop a robot after [s] without command', p.PARAMETER_DOUBLE)
+            'cmd_timeout',
+            0.5,
+            _descriptor('real time: stop a robot after [s] without command', p.PARAMETER_DOUBLE),
         )
         self.declare_parameter(
             'wait_for_stack',
             True,
-            _descriptor('start only when every controller and /virtual_center is up', p.PARAMETER_BOOL),
+            _descriptor(
+                'start only when every controller and /virtual_center is up', p.PARAMETER_BOOL
+            ),
         )
         self.declare_parameter(
             'wait_for_nodes',
             [''],
-            _descriptor('further node names to wait for before starting, e.g. /recorder', p.PARAMETER_STRING_ARRAY),
+            _descriptor(
+                'further node names to wait for before starting, e.g. /recorder',
+                p.PARAMETER_STRING_ARRAY,
+            ),
         )
         self.declare_parameter(
-            'startup_timeout', 120.0, _descriptor('give up waiting for the stack after [s]', p.PARAMETER_DOUBLE)
+            'startup_timeout',
+            120.0,
+            _descriptor('give up waiting for the stack after [s]', p.PARAMETER_DOUBLE),
         )
         self.declare_parameter(
-            'step_timeout', 10.0, _descriptor('lockstep: give up on a step after [s] (wall)', p.PARAMETER_DOUBLE)
+            'step_timeout',
+            10.0,
+            _descriptor('lockstep: give up on a step after [s] (wall)', p.PARAMETER_DOUBLE),
         )
         self.declare_parameter(
-            'progress_period', 2.0, _descriptor('log progress every [s] (wall); 0 = never', p.PARAMETER_DOUBLE)
+            'clock_period',
+            0.05,
+            _descriptor(
+                'lockstep: publish /clock every [s] of sim time (0 = every step)',
+                p.PARAMETER_DOUBLE,
+            ),
+        )
+        self.declare_parameter(
+            'progress_period',
+            2.0,
+            _descriptor('log progress every [s] (wall); 0 = never', p.PARAMETER_DOUBLE),
         )
         self.exit_code = EXIT_OK
         self.scenario = self._load()
@@ -115,7 +147,11 @@ class UnicycleSimNode(Node):
         duration = float(self._param('duration')) or sc.duration
         for name, value, ok in (
             ('rate', rate, rate > 0.0 and math.isfinite(rate)),
-            ('real_time_factor', rtf, rtf >= 0.0 and math.isfinite(rtf) and (self.lockstep or rtf > 0)),
+            (
+                'real_time_factor',
+                rtf,
+                rtf >= 0.0 and math.isfinite(rtf) and (self.lockstep or rtf > 0),
+            ),
             ('duration', duration, duration > 0.0 and math.isfinite(duration)),
         ):
             if not ok:
@@ -126,6 +162,10 @@ class UnicycleSimNode(Node):
         self.period_ns = sc.period_ns
         self.final_step = math.ceil(round(duration * 1e9) / self.period_ns)
         self.cmd_timeout = float(self._param('cmd_timeout'))
+        clock_period = float(self._param('clock_period'))
+        if not (clock_period >= 0.0 and math.isfinite(clock_period)):
+            raise ScenarioError(f'parameter clock_period: invalid value {clock_period!r}')
+        self.clock_every = max(1, round(clock_period * 1e9 / self.period_ns))
         self.ids = sc.robot_ids
         self.fleet = Fleet(self.ids, [[r.initial_pose[k] for r in sc.robots] for k in range(3)])
         self.scheduled = sorted(sc.perturbations, key=lambda q: q.time)
@@ -144,7 +184,9 @@ class UnicycleSimNode(Node):
 
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
         self.event_pub = self.create_publisher(PerturbationEvent, '/perturbations', STACK_QOS)
-        self.odom_pubs = {i: self.create_publisher(Odometry, f'/robot{i}/odom', STACK_QOS) for i in self.ids}
+        self.odom_pubs = {
+            i: self.create_publisher(Odometry, f'/robot{i}/odom', STACK_QOS) for i in self.ids
+        }
         self.odom_msgs = {}
         for i in self.ids:
             msg = Odometry()
@@ -160,7 +202,10 @@ class UnicycleSimNode(Node):
                 )
             else:
                 sub = self.create_subscription(
-                    Twist, f'/robot{i}/cmd_vel', lambda msg, i=i: self.cmd_vel_callback(msg, i), STACK_QOS
+                    Twist,
+                    f'/robot{i}/cmd_vel',
+                    lambda msg, i=i: self.cmd_vel_callback(msg, i),
+                    LATEST_QOS,
                 )
             self.cmd_subs.append(sub)
         self.last_cmd: dict[int, float] = {}
@@ -224,7 +269,9 @@ class UnicycleSimNode(Node):
             self._publish_step()
         else:
             self._publish_state(0)
-            self.tick_timer = self.create_timer(1.0 / (self.rate * self.rtf), self.tick_callback, clock=self.steady)
+            self.tick_timer = self.create_timer(
+                1.0 / (self.rate * self.rtf), self.tick_callback, clock=self.steady
+            )
 
     # -- publishing ------------------------------------------------------------------------
     def _publish_clock(self, t_ns: int) -> None:
@@ -232,13 +279,16 @@ class UnicycleSimNode(Node):
         msg.clock = time_msg(t_ns)
         self.clock_pub.publish(msg)
 
-    def _publish_state(self, t_ns: int) -> None:
+    def _publish_state(self, t_ns: int, clock: bool = True) -> None:
         self.t_ns = t_ns
-        self._publish_clock(t_ns)
+        if clock:
+            self._publish_clock(t_ns)
         poses = self.fleet.poses
         commands = self.fleet.commands
         for col, i in enumerate(self.ids):
-            msg = fill_odometry(self.odom_msgs[i], t_ns, poses[:, col], commands[0, col], commands[1, col])
+            msg = fill_odometry(
+                self.odom_msgs[i], t_ns, poses[:, col], commands[0, col], commands[1, col]
+            )
             self.odom_pubs[i].publish(msg)
 
     def _apply(self, robot_id: int, dx: float, dy: float, dtheta: float, source: str) -> tuple:
@@ -259,7 +309,8 @@ class UnicycleSimNode(Node):
         self.event_pub.publish(event)
         self.get_logger().info(
             f'{source} perturbation of robot {robot_id} by ({dx:g}, {dy:g}, {dtheta:g}) '
-            f'at t = {self.t_ns * 1e-9:.3f} s -> pose ({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})'
+            f'at t = {self.t_ns * 1e-9:.3f} s -> pose '
+            f'({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})'
         )
         return pose
 
@@ -270,7 +321,7 @@ class UnicycleSimNode(Node):
         for q in self.scheduled_steps.get(self.k, ()):
             self._apply(q.robot, q.dx, q.dy, q.dtheta, 'scheduled')
         self._apply_queued()
-        self._publish_state(self.t_ns)
+        self._publish_state(self.t_ns, clock=self.k % self.clock_every == 0)
         self.last_step_wall = self.steady.now().nanoseconds
 
     def _apply_queued(self) -> None:
@@ -301,7 +352,9 @@ class UnicycleSimNode(Node):
             due = self.wall_start + ((self.k + 1) * self.period_ns) / self.rtf
             wait_ns = due - self.steady.now().nanoseconds
             if wait_ns > 0:
-                self.pace_timer = self.create_timer(wait_ns * 1e-9, self.pace_callback, clock=self.steady)
+                self.pace_timer = self.create_timer(
+                    wait_ns * 1e-9, self.pace_callback, clock=self.steady
+                )
                 return
         self._advance()
 
@@ -411,9 +464,10 @@ class UnicycleSimNode(Node):
         now = self.steady.now().nanoseconds
         wall = (now - self.wall_start) * 1e-9
         t = self.t_ns * 1e-9
+        rate = self.steps_done / max(wall, 1e-9)
         self.get_logger().info(
             f'progress: t = {t:.2f} / {self.duration:g} s ({100 * t / self.duration:.0f} %), '
-            f'{self.steps_done / max(wall, 1e-9):.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f}'
+            f'{rate:.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f}'
         )
 
     def watchdog_callback(self) -> None:
@@ -439,14 +493,18 @@ class UnicycleSimNode(Node):
     def _finish(self) -> None:
         wall = (self.steady.now().nanoseconds - self.wall_start) * 1e-9
         t = self.t_ns * 1e-9
+        rate = self.steps_done / max(wall, 1e-9)
         self.get_logger().info(
             f'run complete: t = {t:.3f} s, {self.steps_done} steps in {wall:.2f} s wall '
-            f'({self.steps_done / max(wall, 1e-9):.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f})'
+            f'({rate:.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f})'
         )
         self._stop()
 
     def _stop(self) -> None:
         self.finished = True
+        # Let every subscriber acknowledge the last states before the publishers go away.
+        for pub in (self.event_pub, *self.odom_pubs.values()):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
         for *_request, future in self.queued:
             if future is not None and not future.done():
                 future.set_result(None)
