@@ -17,8 +17,11 @@ PURE_MODULES = (
     'formation_ctrl.scenario',
     'formation_ctrl.reference',
     'formation_ctrl.reference_cli',
+    'formation_ctrl.controller_core',
     'unicycle_sim',
     'unicycle_sim.kinematics',
+    'unicycle_sim.fleet',
+    'unicycle_sim.errors',
 )
 
 

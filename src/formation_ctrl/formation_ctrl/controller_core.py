@@ -118,25 +118,32 @@ class ControllerConfig:
 
 
 class HeadingUnwrapper:
-    """Turns headings wrapped to (-pi, pi] (from an odometry quaternion) into a continuous one.
+    """Turns headings known modulo 2 pi (from an odometry quaternion) into a continuous one.
 
     The first heading is placed on the branch nearest ``initial`` [rad] (the scenario's initial
     heading, so that e.g. a start at heading pi is not read as -pi); every later one on the
-    branch nearest the previous heading. Correct while the heading changes by less than pi
-    between two calls.
+    branch nearest ``predicted`` if given (the previous heading advanced by the commanded
+    turn rate, which stays right when odometry samples are skipped during a fast turn), else
+    nearest the previous heading. Correct while the prediction is off by less than pi.
     """
 
     def __init__(self, initial: float) -> None:
         self._last = float(initial)
 
-    def __call__(self, wrapped: float) -> float:
-        self._last = self._last + wrap_angle(float(wrapped) - self._last)
+    @property
+    def last(self) -> float:
+        """The last continuous heading [rad]."""
+        return self._last
+
+    def __call__(self, wrapped: float, predicted: float | None = None) -> float:
+        near = self._last if predicted is None else float(predicted)
+        self._last = near + wrap_angle(float(wrapped) - near)
         return self._last
 
 
 def yaw_from_quaternion(z: float, w: float) -> float:
     """Heading [rad, in (-pi, pi]] of a planar orientation quaternion (0, 0, z, w)."""
-    return 2.0 * math.atan2(z, w)
+    return wrap_angle(2.0 * math.atan2(z, w))
 
 
 def step_of(t_ns: int, period_ns: int) -> int:
@@ -207,6 +214,8 @@ class RobotController:
     def __init__(self, config: ControllerConfig) -> None:
         self.config = config
         self._unwrap = HeadingUnwrapper(config.initial_heading)
+        self._last_t: float | None = None
+        self._last_omega = 0.0
 
     def observe(
         self, step: int, t: float, x: float, y: float, yaw: float, ref: Reference, ref_t: float
@@ -217,7 +226,11 @@ class RobotController:
         ``ref_t`` [s] (extrapolated to ``t`` when they differ). Call once per odometry
         message, in time order (the heading unwrapping depends on it).
         """
-        pose = np.array((float(x), float(y), self._unwrap(yaw)))
+        predicted = None
+        if self._last_t is not None:
+            predicted = self._unwrap.last + self._last_omega * (t - self._last_t)
+        pose = np.array((float(x), float(y), self._unwrap(yaw, predicted)))
+        self._last_t = t
         reference = extrapolate_reference(ref, t - ref_t)
         desired = desired_from_reference(reference, self.config.offset, t)
         e, theta_e = tracking_error(pose, desired, self.config.wrap_heading_error)
@@ -236,6 +249,7 @@ class RobotController:
         v_law, omega_law = control(own.pose, own.desired, own.theta_e, mu_i, cfg.gains)
         v = min(max(v_law, -cfg.limits.v_max), cfg.limits.v_max)
         omega = min(max(omega_law, -cfg.limits.omega_max), cfg.limits.omega_max)
+        self._last_omega = omega
         ex, ey = float(own.e[0]), float(own.e[1])
         share = own.theta_e * own.theta_e + cfg.gains.c_xe * ex * ex + cfg.gains.c_ye * ey * ey
         for c in present:

@@ -90,15 +90,24 @@ class ControllerNode(Node):
             ),
         )
         self.declare_parameter(
-            'publish_status',
-            True,
-            ParameterDescriptor(description='publish ControllerStatus', type=p.PARAMETER_BOOL),
+            'status_period',
+            0.05,
+            ParameterDescriptor(
+                description='publish ControllerStatus every [s] of sim time; 0 = every step, '
+                '< 0 = never',
+                type=p.PARAMETER_DOUBLE,
+            ),
         )
         self.config = self._load_config()
         self.core = RobotController(self.config)
         self.lockstep = bool(self.get_parameter('lockstep').value)
-        self.publish_status = bool(self.get_parameter('publish_status').value)
         self.period_ns = self.config.period_ns
+        status_period = float(self.get_parameter('status_period').value)
+        if not math.isfinite(status_period):
+            raise FormationError(f'parameter status_period: not a number: {status_period!r}')
+        self.status_every = (
+            0 if status_period < 0 else max(1, round(status_period * 1e9 / self.period_ns))
+        )
         self.refs: dict[int, Reference] = {}
         self.waiting_odom: list[tuple[int, int, float, float, float]] = []
         self.pending: ErrorSample | None = None
@@ -254,7 +263,7 @@ class ControllerNode(Node):
             msg.linear.x = command.v
             msg.angular.z = command.omega
         self.cmd_pub.publish(msg)
-        if self.publish_status:
+        if self.status_every and sample.step % self.status_every == 0:
             status = ControllerStatus(
                 robot_id=i,
                 step=sample.step,

@@ -15,6 +15,7 @@ from nav_msgs.msg import Odometry
 
 from formation_msgs.msg import TrackingError, VirtualCenter
 
+from .controller_core import yaw_from_quaternion
 from .trajectory import Reference
 
 __all__ = [
@@ -41,7 +42,7 @@ def odometry_pose(msg: Odometry) -> tuple[int, float, float, float]:
     """``(t_ns, x [m], y [m], yaw [rad, in (-pi, pi]])`` of a planar odometry message."""
     p = msg.pose.pose.position
     q = msg.pose.pose.orientation
-    return stamp_ns(msg.header.stamp), p.x, p.y, 2.0 * math.atan2(q.z, q.w)
+    return stamp_ns(msg.header.stamp), p.x, p.y, yaw_from_quaternion(q.z, q.w)
 
 
 def fill_odometry(msg: Odometry, t_ns: int, pose: np.ndarray, v: float, omega: float) -> Odometry:

@@ -40,7 +40,11 @@ def check_perturbation(
             value, int | float | np.integer | np.floating
         ):
             raise PerturbationError(f'{name}={value!r} is not a number')
-        if not math.isfinite(float(value)):
+        try:
+            number = float(value)
+        except OverflowError:
+            raise PerturbationError(f'{name}={value!r} is too large for a float') from None
+        if not math.isfinite(number):
             raise PerturbationError(f'{name}={value!r} is not a finite number')
         values.append(float(value))
     return int(robot_id), values[0], values[1], values[2]

@@ -1,20 +1,22 @@
 """The unicycle simulator node: every robot of a scenario, /clock, odometry and /perturb.
 
-Two modes (parameter ``lockstep``):
+Simulation time advances in fixed steps (the control period in lockstep, 1/``rate`` in real
+time); over a step every robot moves exactly along the arc of the command it holds (a
+zero-order hold), and after it /clock and every /robot{i}/odom of the new step go out.
 
-* real time: a steady-clock timer at ``rate`` Hz advances simulation time with the wall clock
-  (times ``real_time_factor``), moves every robot exactly along the arc of its latest held
-  command (a command takes effect at its arrival time), and publishes /clock and
-  /robot{i}/odom. A robot whose last command is older than ``cmd_timeout`` is stopped.
+* real time (default): steps are due at the wall-clock pace (times ``real_time_factor``). The
+  first step waits for every robot's first command. A due step waits at most ``deadline``
+  (a fraction of a step) for commands still missing, then goes on with the previous command
+  held (a deadline miss, counted and reported). Sim time stays exact under load; only the
+  real-time factor drops. A robot whose last command is older than ``cmd_timeout`` is stopped.
 * lockstep: step k+1 is computed only when every robot's StepCommand for step k has arrived;
-  then /clock and every odometry of step k+1 go out. ``real_time_factor`` 0 runs as fast as
-  possible, r > 0 paces the run at r times real time. If a participant disappears the run
-  stops after ``step_timeout`` with a message naming who is missing.
+  ``real_time_factor`` 0 runs as fast as possible, r > 0 paces the run at r times real time.
+  If a participant disappears the run stops after ``step_timeout`` naming who is missing.
 
-In both modes simulation time starts at 0 when every node the simulator waits for is in the
-graph and matched (the start-up gate, see docs/nodes.md), scheduled perturbations act on the
-first state at or after their time, and /perturb displaces a robot (real time: at once;
-lockstep: at the next step boundary, replying once it took effect).
+In both modes sim time starts at 0 when every node the simulator waits for is in the graph
+and matched (the start-up gate, see docs/nodes.md); scheduled perturbations act on the state
+of the first step at or after their time, and /perturb displaces a robot at the next step
+boundary, replying once it took effect.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
 import rclpy
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -86,6 +89,14 @@ class UnicycleSimNode(Node):
             'cmd_timeout',
             0.5,
             _descriptor('real time: stop a robot after [s] without command', p.PARAMETER_DOUBLE),
+        )
+        self.declare_parameter(
+            'deadline',
+            0.5,
+            _descriptor(
+                'real time: a due step waits at most this fraction of a step for late commands',
+                p.PARAMETER_DOUBLE,
+            ),
         )
         self.declare_parameter(
             'wait_for_stack',
@@ -160,16 +171,17 @@ class UnicycleSimNode(Node):
         self.rtf = rtf
         self.duration = duration
         self.period_ns = sc.period_ns
-        self.final_step = math.ceil(round(duration * 1e9) / self.period_ns)
+        # Length of one simulator step [ns]: the control period in lockstep, 1/rate in real time.
+        self.step_ns = self.period_ns if self.lockstep else round(1e9 / rate)
+        self.final_step = math.ceil(round(duration * 1e9) / self.step_ns)
         self.cmd_timeout = float(self._param('cmd_timeout'))
         clock_period = float(self._param('clock_period'))
         if not (clock_period >= 0.0 and math.isfinite(clock_period)):
             raise ScenarioError(f'parameter clock_period: invalid value {clock_period!r}')
-        self.clock_every = max(1, round(clock_period * 1e9 / self.period_ns))
+        self.clock_every = max(1, round(clock_period * 1e9 / self.step_ns))
         self.ids = sc.robot_ids
         self.fleet = Fleet(self.ids, [[r.initial_pose[k] for r in sc.robots] for k in range(3)])
-        self.scheduled = sorted(sc.perturbations, key=lambda q: q.time)
-        self.scheduled_steps = sc.perturbation_steps()
+        self.scheduled_steps = sc.perturbation_steps(self.step_ns)
         self.queued: list[tuple[int, float, float, float, Future | None]] = []
         self.wait_nodes = [n for n in self._param('wait_for_nodes') if n]
         if self._param('wait_for_stack'):
@@ -208,8 +220,17 @@ class UnicycleSimNode(Node):
                     LATEST_QOS,
                 )
             self.cmd_subs.append(sub)
-        self.last_cmd: dict[int, float] = {}
+        self.held = np.zeros((2, len(self.ids)))
+        self.fresh: set[int] = set()
+        self.last_cmd_wall: dict[int, int] = {}
         self.stopped_robots: set[int] = set()
+        self.misses = 0
+        self.deadline_wall: int | None = None
+        deadline = float(self._param('deadline'))
+        if not (0.0 <= deadline < 1.0):
+            raise ScenarioError(f'parameter deadline: must be in [0, 1), got {deadline!r}')
+        self.deadline_ns = int(deadline * self.step_ns / max(self.rtf, 1e-9))
+        self.tick_walls: list[int] = []
         self.bad_command_logged: set[int] = set()
         self.create_service(Perturb, '/perturb', self.perturb_callback)
         self.gate_since = self.steady.now().nanoseconds
@@ -265,12 +286,18 @@ class UnicycleSimNode(Node):
         self.last_progress_wall = self.wall_start
         self.last_step_wall = self.wall_start
         self.get_logger().info('every participant is up: the run starts (t = 0)')
-        if self.lockstep:
-            self._publish_step()
-        else:
-            self._publish_state(0)
-            self.tick_timer = self.create_timer(
-                1.0 / (self.rate * self.rtf), self.tick_callback, clock=self.steady
+        self._publish_step()
+
+    def _start_ticking(self) -> None:
+        """Real time: every robot has its first command; the wall clock takes over."""
+        self.tick_timer = self.create_timer(
+            self.step_ns * 1e-9 / self.rtf, self.tick_callback, clock=self.steady
+        )
+        if self.deadline_ns > 0:
+            self.create_timer(
+                max(self.deadline_ns * 1e-9 / 4, 2e-4),
+                self.deadline_callback,
+                clock=self.steady,
             )
 
     # -- publishing ------------------------------------------------------------------------
@@ -284,7 +311,7 @@ class UnicycleSimNode(Node):
         if clock:
             self._publish_clock(t_ns)
         poses = self.fleet.poses
-        commands = self.fleet.commands
+        commands = self.fleet.commands if self.lockstep else self.held
         for col, i in enumerate(self.ids):
             msg = fill_odometry(
                 self.odom_msgs[i], t_ns, poses[:, col], commands[0, col], commands[1, col]
@@ -317,7 +344,7 @@ class UnicycleSimNode(Node):
     # -- lockstep --------------------------------------------------------------------------
     def _publish_step(self) -> None:
         """Apply what acts on step k (scheduled, then requested perturbations) and publish it."""
-        self.t_ns = self.k * self.period_ns
+        self.t_ns = self.k * self.step_ns
         for q in self.scheduled_steps.get(self.k, ()):
             self._apply(q.robot, q.dx, q.dy, q.dtheta, 'scheduled')
         self._apply_queued()
@@ -375,9 +402,6 @@ class UnicycleSimNode(Node):
             self._finish()
 
     # -- real time -------------------------------------------------------------------------
-    def _now_s(self) -> float:
-        return (self.steady.now().nanoseconds - self.wall_start) * self.rtf * 1e-9
-
     def cmd_vel_callback(self, msg: Twist, robot_id: int) -> None:
         if not self.started or self.finished:
             return
@@ -386,37 +410,62 @@ class UnicycleSimNode(Node):
             if robot_id not in self.bad_command_logged:
                 self.bad_command_logged.add(robot_id)
                 self.get_logger().error(
-                    f'robot {robot_id}: ignoring non-finite command v={v!r}, omega={omega!r}'
+                    f'robot {robot_id}: ignoring non-finite command v={v!r}, omega={omega!r} '
+                    '(logged once)'
                 )
             return
-        t = self._now_s()
-        self.fleet.set_command(robot_id, v, omega, t)
-        self.last_cmd[robot_id] = t
+        col = self.fleet.column(robot_id)
+        self.held[0, col] = v
+        self.held[1, col] = omega
+        self.fresh.add(robot_id)
+        now = self.steady.now().nanoseconds
+        self.last_cmd_wall[robot_id] = now
+        all_in = all(i in self.fresh or i in self.stopped_robots for i in self.ids)
+        if self.tick_timer is None and all_in:
+            self._start_ticking()
+        elif self.deadline_wall is not None and all_in:
+            self._real_time_step(now)
         if robot_id in self.stopped_robots:
             self.stopped_robots.discard(robot_id)
             self.get_logger().info(f'robot {robot_id}: commands again, moving')
 
     def tick_callback(self) -> None:
-        t = self._now_s()
-        t_ns = int(round(t * 1e9))
-        for i in self.ids:
-            last = self.last_cmd.get(i)
-            if last is not None and i not in self.stopped_robots and t - last > self.cmd_timeout:
-                self.fleet.set_command(i, 0.0, 0.0, last + self.cmd_timeout)
+        """A step is due: take it now if every robot's command is in, else within the deadline."""
+        now = self.steady.now().nanoseconds
+        self.tick_walls.append(now)
+        waiting = [i for i in self.ids if i not in self.fresh and i not in self.stopped_robots]
+        if waiting and self.deadline_ns > 0 and self.last_cmd_wall:
+            self.deadline_wall = now + self.deadline_ns
+            return
+        self._real_time_step(now)
+
+    def _real_time_step(self, now: int) -> None:
+        """One fixed step of sim time under the commands held now (zero-order hold)."""
+        self.deadline_wall = None
+        timeout_ns = self.cmd_timeout * 1e9
+        for col, i in enumerate(self.ids):
+            last = self.last_cmd_wall.get(i)
+            if last is None or i in self.stopped_robots:
+                continue
+            if now - last > timeout_ns:
+                self.held[:, col] = 0.0
                 self.stopped_robots.add(i)
                 self.get_logger().warn(
                     f'robot {i}: no command for {self.cmd_timeout:g} s, stopped (cmd_timeout)'
                 )
-        self.fleet.advance_all(t)
-        self.t_ns = t_ns
-        while self.scheduled and self.scheduled[0].time <= t:
-            q = self.scheduled.pop(0)
-            self._apply(q.robot, q.dx, q.dy, q.dtheta, 'scheduled')
-        self.k = t_ns // self.period_ns
+            elif i not in self.fresh:
+                self.misses += 1
+        self.fresh = set()
+        self.fleet.step(self.held, self.step_ns * 1e-9)
+        self.k += 1
         self.steps_done += 1
-        self._publish_state(t_ns)
-        if t >= self.duration:
+        self._publish_step()
+        if self.k >= self.final_step:
             self._finish()
+
+    def deadline_callback(self) -> None:
+        if self.deadline_wall is not None and self.steady.now().nanoseconds >= self.deadline_wall:
+            self._real_time_step(self.steady.now().nanoseconds)
 
     # -- service ---------------------------------------------------------------------------
     async def perturb_callback(self, request: Perturb.Request, response: Perturb.Response):
@@ -432,22 +481,15 @@ class UnicycleSimNode(Node):
             response.success = False
             response.message = 'rejected: the run has ended; nothing changed'
             return response
-        if self.lockstep or not self.started:
-            future = Future()
-            self.queued.append((robot_id, dx, dy, dtheta, future))
-            applied = await future
-            if applied is None:
-                response.success = False
-                response.message = 'rejected: the run ended before the displacement took effect'
-                return response
-            pose, t = applied
-            when = f'to the state of step {self.k}'
-        else:
-            t = self._now_s()
-            self.fleet.advance_robot(robot_id, t)
-            self.t_ns = int(round(t * 1e9))
-            pose = self._apply(robot_id, dx, dy, dtheta, 'service')
-            when = 'at once'
+        future = Future()
+        self.queued.append((robot_id, dx, dy, dtheta, future))
+        applied = await future
+        if applied is None:
+            response.success = False
+            response.message = 'rejected: the run ended before the displacement took effect'
+            return response
+        pose, t = applied
+        when = f'to the state of step {self.k}'
         response.x, response.y, response.theta = (float(v) for v in pose)
         response.time = float(t)
         response.success = True
@@ -471,7 +513,16 @@ class UnicycleSimNode(Node):
         )
 
     def watchdog_callback(self) -> None:
-        if not self.lockstep or not self.started or self.finished:
+        if not self.started or self.finished:
+            return
+        if not self.lockstep:
+            waited = (self.steady.now().nanoseconds - self.wall_start) * 1e-9
+            if self.tick_timer is None and waited > float(self._param('startup_timeout')):
+                silent = [str(i) for i in self.ids if i not in self.fresh]
+                self._fail(
+                    EXIT_PARTICIPANT_MISSING,
+                    f'no first command from robot(s) {", ".join(silent)} after {waited:.0f} s',
+                )
             return
         waited = (self.steady.now().nanoseconds - self.last_step_wall) * 1e-9
         if waited <= float(self._param('step_timeout')) or self.pace_timer is not None:
@@ -498,6 +549,14 @@ class UnicycleSimNode(Node):
             f'run complete: t = {t:.3f} s, {self.steps_done} steps in {wall:.2f} s wall '
             f'({rate:.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f})'
         )
+        if not self.lockstep and len(self.tick_walls) > 1:
+            gaps = np.diff(np.array(self.tick_walls)) * 1e-6
+            self.get_logger().info(
+                f'real-time steps: period mean {gaps.mean():.3f} ms, p99 '
+                f'{np.percentile(gaps, 99):.3f} ms, max {gaps.max():.3f} ms; deadline misses '
+                f'{self.misses} of {self.steps_done * len(self.ids)} robot steps (a command that '
+                'had not arrived by the next step was held one step longer)'
+            )
         self._stop()
 
     def _stop(self) -> None:
