@@ -186,12 +186,29 @@ class Probe:
                 raise AssertionError(f'timed out after {timeout} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.05)
 
-    def collect(self, msg_type: Any, topic: str, raw: bool = False, depth: int = 1000) -> list:
-        """Subscribe to `topic` (reliable) and return the list its messages are appended to."""
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+    def collect(
+        self,
+        msg_type: Any,
+        topic: str,
+        raw: bool = False,
+        depth: int = 1000,
+        transient_local: bool = False,
+    ) -> list:
+        """Subscribe to `topic` (reliable) and return the list its messages are appended to.
+
+        ``transient_local`` also receives what the publishers sent before the match (the
+        stack's topics are transient local, see formation_ctrl.qos).
+        """
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         received: list = []
-        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(
+            depth=depth,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL
+            if transient_local
+            else DurabilityPolicy.VOLATILE,
+        )
         self.node.create_subscription(msg_type, topic, received.append, qos, raw=raw)
         return received
 

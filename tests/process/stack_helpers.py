@@ -56,7 +56,7 @@ class StackRecorder:
         depth = 100_000
 
         def raw(msg_type: type, topic: str) -> list:
-            return probe.collect(msg_type, topic, raw=True, depth=depth)
+            return probe.collect(msg_type, topic, raw=True, depth=depth, transient_local=True)
 
         self.raw = {}
         for i in robot_ids:

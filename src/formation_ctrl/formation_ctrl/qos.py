@@ -14,12 +14,13 @@ STACK_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-#: /clock: reliable and volatile; rclpy's time source (best effort) matches it.
+#: /clock: reliable, transient local depth 1 (a late subscriber gets the current time);
+#: rclpy's time source (best effort, volatile) matches it.
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
 #: Real-time inputs where only the newest sample matters (a controller's odometry, the

@@ -61,12 +61,16 @@ class VirtualCenterNode(Node):
         self.next_step = 0
         self.publisher = self.create_publisher(VirtualCenter, '/virtual_center', STACK_QOS)
         self.create_subscription(Clock, '/clock', self.clock_callback, CLOCK_QOS)
+        # Runs start at t = 0: the first window goes out at once, before any /clock.
+        self._publish_up_to(self.lead)
         self.get_logger().info(
             f'virtual centre of {scenario.name!r}, {self.lead} steps ahead of /clock'
         )
 
     def clock_callback(self, msg: Clock) -> None:
-        last = step_of(stamp_ns(msg.clock), self.period_ns) + self.lead
+        self._publish_up_to(step_of(stamp_ns(msg.clock), self.period_ns) + self.lead)
+
+    def _publish_up_to(self, last: int) -> None:
         while self.next_step <= last:
             k = self.next_step
             t_ns = k * self.period_ns

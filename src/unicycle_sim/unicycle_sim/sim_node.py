@@ -34,7 +34,6 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from formation_ctrl.errors import ScenarioError
@@ -182,7 +181,7 @@ class UnicycleSimNode(Node):
         self.ids = sc.robot_ids
         self.fleet = Fleet(self.ids, [[r.initial_pose[k] for r in sc.robots] for k in range(3)])
         self.scheduled_steps = sc.perturbation_steps(self.step_ns)
-        self.queued: list[tuple[int, float, float, float, Future | None]] = []
+        self.queued: list[tuple[int, float, float, float]] = []
         self.wait_nodes = [n for n in self._param('wait_for_nodes') if n]
         if self._param('wait_for_stack'):
             self.wait_nodes += [f'/robot{i}/controller' for i in self.ids] + ['/virtual_center']
@@ -239,7 +238,9 @@ class UnicycleSimNode(Node):
         if progress > 0:
             self.create_timer(progress, self.progress_callback, clock=self.steady)
         self.create_timer(0.25, self.watchdog_callback, clock=self.steady)
-        self.pace_timer = None
+        self.pace_due: int | None = None
+        if self.lockstep and self.rtf > 0:
+            self.create_timer(5e-4, self.pace_callback, clock=self.steady)
         self.tick_timer = None
         self._publish_clock(0)
         self.get_logger().info(
@@ -353,10 +354,8 @@ class UnicycleSimNode(Node):
 
     def _apply_queued(self) -> None:
         queued, self.queued = self.queued, []
-        for robot_id, dx, dy, dtheta, future in queued:
-            pose = self._apply(robot_id, dx, dy, dtheta, 'service')
-            if future is not None:
-                future.set_result((pose, self.t_ns * 1e-9))
+        for robot_id, dx, dy, dtheta in queued:
+            self._apply(robot_id, dx, dy, dtheta, 'service')
 
     def step_command_callback(self, msg: StepCommand) -> None:
         if not self.started or self.finished or msg.step != self.k:
@@ -376,20 +375,17 @@ class UnicycleSimNode(Node):
 
     def _advance_when_due(self) -> None:
         if self.rtf > 0.0:
-            due = self.wall_start + ((self.k + 1) * self.period_ns) / self.rtf
-            wait_ns = due - self.steady.now().nanoseconds
-            if wait_ns > 0:
-                self.pace_timer = self.create_timer(
-                    wait_ns * 1e-9, self.pace_callback, clock=self.steady
-                )
+            due = int(self.wall_start + ((self.k + 1) * self.period_ns) / self.rtf)
+            if due > self.steady.now().nanoseconds:
+                self.pace_due = due
                 return
         self._advance()
 
     def pace_callback(self) -> None:
-        if self.pace_timer is not None:
-            self.destroy_timer(self.pace_timer)
-            self.pace_timer = None
-        self._advance()
+        """Paced lockstep: take the step whose commands are in once its wall time is due."""
+        if self.pace_due is not None and self.steady.now().nanoseconds >= self.pace_due:
+            self.pace_due = None
+            self._advance()
 
     def _advance(self) -> None:
         commands = [[self.pending[i][k] for i in self.ids] for k in range(2)]
@@ -468,7 +464,7 @@ class UnicycleSimNode(Node):
             self._real_time_step(self.steady.now().nanoseconds)
 
     # -- service ---------------------------------------------------------------------------
-    async def perturb_callback(self, request: Perturb.Request, response: Perturb.Response):
+    def perturb_callback(self, request: Perturb.Request, response: Perturb.Response):
         try:
             robot_id, dx, dy, dtheta = check_perturbation(
                 self.ids, request.robot_id, request.dx, request.dy, request.dtheta
@@ -481,21 +477,19 @@ class UnicycleSimNode(Node):
             response.success = False
             response.message = 'rejected: the run has ended; nothing changed'
             return response
-        future = Future()
-        self.queued.append((robot_id, dx, dy, dtheta, future))
-        applied = await future
-        if applied is None:
-            response.success = False
-            response.message = 'rejected: the run ended before the displacement took effect'
-            return response
-        pose, t = applied
-        when = f'to the state of step {self.k}'
+        # The displacement acts on the state of the next step, before any controller sees it,
+        # so the run stays a well-defined sampled-data run (and lockstep stays deterministic).
+        self.queued.append((robot_id, dx, dy, dtheta))
+        step = self.k + 1 if self.started else 0
+        t = step * self.step_ns * 1e-9
+        pose = self.fleet.pose(robot_id) + (dx, dy, dtheta)
         response.x, response.y, response.theta = (float(v) for v in pose)
-        response.time = float(t)
+        response.time = t
         response.success = True
         response.message = (
-            f'robot {robot_id} displaced by ({dx:g}, {dy:g}, {dtheta:g}) {when} at t = {t:.3f} s; '
-            f'new pose ({pose[0]:.4f}, {pose[1]:.4f}, {pose[2]:.4f})'
+            f'robot {robot_id} displaced by ({dx:g}, {dy:g}, {dtheta:g}); it acts on the state '
+            f'of step {step} (t = {t:.3f} s); the pose above is the current pose plus the '
+            'displacement, /perturbations reports the pose it took effect on'
         )
         return response
 
@@ -525,7 +519,7 @@ class UnicycleSimNode(Node):
                 )
             return
         waited = (self.steady.now().nanoseconds - self.last_step_wall) * 1e-9
-        if waited <= float(self._param('step_timeout')) or self.pace_timer is not None:
+        if waited <= float(self._param('step_timeout')) or self.pace_due is not None:
             return
         robots = [i for i in self.ids if i not in self.pending]
         absent = [n for n in self._missing_nodes()]
@@ -561,13 +555,13 @@ class UnicycleSimNode(Node):
 
     def _stop(self) -> None:
         self.finished = True
+        if self.queued:
+            self.get_logger().warn(
+                f'the run ended before {len(self.queued)} requested displacement(s) took effect'
+            )
         # Let every subscriber acknowledge the last states before the publishers go away.
         for pub in (self.event_pub, *self.odom_pubs.values()):
             pub.wait_for_all_acked(Duration(seconds=2.0))
-        for *_request, future in self.queued:
-            if future is not None and not future.done():
-                future.set_result(None)
-        self.queued = []
         self.context.try_shutdown()
 
 
