@@ -1,12 +1,13 @@
 """The transport floor of a lockstep step: a bare rclpy chain with callbacks that do no work.
 
-One simulator process and N controller processes (path graph 1-2-...-N), with exactly the
+One simulator process and N controller processes (path graph 1-2-...-N, or a scenario's
+graph), with exactly the
 hops of a lockstep step of the real stack and the same message types and QoS:
   sim --Odometry--> controller i --TrackingError--> neighbours of i --StepCommand--> sim.
 The simulator starts step k+1 when every StepCommand of step k is in. Prints one JSON line:
 steps per second and CPU seconds per step summed over all processes.
 
-usage: python benchmarks/bare_chain.py [--robots N] [--steps K] [--warmup W]
+usage: python benchmarks/bare_chain.py [--robots N | --scenario FILE] [--steps K] [--warmup W]
        (run with scripts/env.sh sourced; uses the caller's ROS_DOMAIN_ID)
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -28,15 +30,27 @@ from formation_ctrl.qos import STACK_QOS
 from formation_msgs.msg import StepCommand, TrackingError
 
 
-def neighbours(i: int, n: int) -> list[int]:
-    return [j for j in (i - 1, i + 1) if 1 <= j <= n]
+def path_graph(n: int) -> dict[int, list[int]]:
+    """Neighbours of the path graph 1-2-...-n (the paper's topology)."""
+    return {i: [j for j in (i - 1, i + 1) if 1 <= j <= n] for i in range(1, n + 1)}
+
+
+def scenario_graph(path: str) -> dict[int, list[int]]:
+    """Neighbours of a scenario's communication graph (links with non-zero gains)."""
+    from formation_ctrl.scenario import load_scenario
+
+    scenario = load_scenario(path)
+    return {
+        i: [c.neighbour for c in scenario.couplings(i) if c.c_x or c.c_y]
+        for i in scenario.robot_ids
+    }
 
 
 class BareController(Node):
-    def __init__(self, i: int, n: int) -> None:
+    def __init__(self, i: int, neighbours: list[int]) -> None:
         super().__init__('controller', namespace=f'/robot{i}')
         self.i = i
-        self.needed = set(neighbours(i, n))
+        self.needed = set(neighbours)
         self.seen: dict[int, set[int]] = {}
         self.own: set[int] = set()
         self.error_pub = self.create_publisher(
@@ -67,8 +81,10 @@ class BareController(Node):
 
 
 class BareSim(Node):
-    def __init__(self, n: int, steps: int, warmup: int) -> None:
+    def __init__(self, graph: dict[int, list[int]], steps: int, warmup: int) -> None:
         super().__init__('unicycle_sim')
+        n = len(graph)
+        self.graph = graph
         self.n = n
         self.total = steps + warmup
         self.warmup = warmup
@@ -98,8 +114,8 @@ class BareSim(Node):
             all(p.get_subscription_count() >= 1 for p in self.odom_pubs)
             and all(s.get_publisher_count() >= 1 for s in self.subs)
             and all(
-                self.count_subscribers(f'/robot{j}/tracking_error') >= len(neighbours(j, self.n))
-                for j in range(1, self.n + 1)
+                self.count_subscribers(f'/robot{j}/tracking_error') >= len(nb)
+                for j, nb in self.graph.items()
             )
         )
 
@@ -133,9 +149,9 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def run_controller(i: int, n: int) -> None:
+def run_controller(i: int, neighbours: list[int]) -> None:
     rclpy.init()
-    node = BareController(i, n)
+    node = BareController(i, neighbours)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -145,15 +161,17 @@ def run_controller(i: int, n: int) -> None:
         rclpy.try_shutdown()
 
 
-def run(n: int, steps: int, warmup: int) -> dict:
+def run(graph: dict[int, list[int]], steps: int, warmup: int) -> dict:
+    n = len(graph)
     children = [
         subprocess.Popen(
-            [sys.executable, __file__, '--role', 'controller', '--id', str(i), '--robots', str(n)]
+            [sys.executable, __file__, '--role', 'controller', '--id', str(i),
+             '--neighbours', ','.join(map(str, nb))]
         )
-        for i in range(1, n + 1)
-    ]
+        for i, nb in graph.items()
+    ]  # fmt: skip
     rclpy.init()
-    node = BareSim(n, steps, warmup)
+    node = BareSim(graph, steps, warmup)
     try:
         deadline = time.monotonic() + 60
         while not node.ready():
@@ -171,9 +189,13 @@ def run(n: int, steps: int, warmup: int) -> dict:
         node.destroy_node()
         rclpy.try_shutdown()
         for c in children:
-            c.terminate()
+            c.send_signal(signal.SIGINT)
         for c in children:
-            c.wait(timeout=10)
+            try:
+                c.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                c.kill()
+                c.wait()
     elapsed = node.t_end - node.t_start
     return {
         'benchmark': 'bare_chain',
@@ -187,16 +209,19 @@ def run(n: int, steps: int, warmup: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--robots', type=int, default=3)
+    parser.add_argument('--robots', type=int, default=3, help='path graph of N robots')
+    parser.add_argument('--scenario', help="use this scenario's robots and graph instead")
+    parser.add_argument('--neighbours', default='', help=argparse.SUPPRESS)
     parser.add_argument('--steps', type=int, default=2000)
     parser.add_argument('--warmup', type=int, default=200)
     parser.add_argument('--role', choices=('sim', 'controller'), default='sim')
     parser.add_argument('--id', type=int, default=0)
     args = parser.parse_args()
     if args.role == 'controller':
-        run_controller(args.id, args.robots)
+        run_controller(args.id, [int(j) for j in args.neighbours.split(',') if j])
     else:
-        print(json.dumps(run(args.robots, args.steps, args.warmup)))
+        graph = scenario_graph(args.scenario) if args.scenario else path_graph(args.robots)
+        print(json.dumps(run(graph, args.steps, args.warmup)))
 
 
 if __name__ == '__main__':
