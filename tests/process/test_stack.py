@@ -58,7 +58,8 @@ def test_every_controller_subscribes_to_its_odometry_the_centre_and_its_neighbou
             topics = probe.node.get_subscriber_names_and_types_by_node('controller', f'/robot{i}')
             return {name for name, _types in topics}
 
-        probe.wait_for(lambda i=i: len(subscriptions(i)) >= len(expected), 30, 'subscriptions')
+        count = len(expected)
+        probe.wait_for(lambda i=i, n=count: len(subscriptions(i)) >= n, 30, 'subscriptions')
         assert subscriptions() == expected, f'robot {i}'
 
 
@@ -276,3 +277,33 @@ def test_perturb_sh_prints_the_reply_and_reports_rejections(stack, probe):
     bad = run_script([str(SCRIPTS / 'perturb.sh'), '7', '1', '0'], stack.env, 60)
     assert bad.returncode == 1
     assert 'unknown robot 7' in bad.stdout
+
+
+def test_in_real_time_a_silent_controller_stops_its_robot_and_its_neighbour_carries_on(
+    stack, probe
+):
+    path = CONFIG / 'paper_tracking_connected.yaml'
+    scenario = load_scenario(path)
+    recorder = StackRecorder(probe, scenario.robot_ids, lockstep=False)
+    start_stack(stack, path, scenario, lockstep=False, duration=30.0)
+    probe.wait_for(lambda: steps_seen(recorder, 3) > 100, 60, 'the run to be under way')
+    stack.signal('controller3', signal.SIGKILL)
+    killed_at = steps_seen(recorder, 3)
+    # cmd_timeout is 0.5 s of wall time; stale_after 0.25 s of sim time: wait for both.
+    probe.wait_for(lambda: 'stopped (cmd_timeout)' in stack.log('sim'), 30, 'robot 3 stopped')
+    probe.wait_for(
+        lambda: 'neighbour 3: no tracking error' in stack.log('controller2'),
+        30,
+        'controller 2 dropping neighbour 3',
+    )
+    stopped_at = steps_seen(recorder, 3)
+    probe.wait_for(lambda: steps_seen(recorder, 3) > stopped_at + 100, 30, 'more steps')
+    odom = recorder.messages('/robot3/odom')[stopped_at + 1 :]
+    assert all(m.twist.twist.linear.x == 0.0 and m.twist.twist.angular.z == 0.0 for m in odom)
+    positions = {(m.pose.pose.position.x, m.pose.pose.position.y) for m in odom}
+    assert len(positions) == 1, 'robot 3 kept moving after its command timed out'
+    # Controller 2 is alive, still commanding robot 2, and said so once.
+    assert stack.procs['controller2'].poll() is None
+    assert stack.log('controller2').count('neighbour 3: no tracking error') == 1
+    status = recorder.messages('/robot2/status')
+    assert status[-1].missing_neighbours == 1 and killed_at > 0
