@@ -14,12 +14,14 @@
 #   --bag DIR           record into DIR (default: bags/<scenario>-<YYYYmmdd-HHMMSS>)
 #   --logs DIR          node logs go here (default: the bag directory, else a temporary one)
 #   --v-max V --omega-max W   actuator limits for every controller [m/s, rad/s]
+#   --link-delay K --link-loss P  inject a delay of K steps and a loss probability P on
+#                       every neighbour link (deterministic; seed with --param)
 #   --param NODE:NAME:=VALUE  extra ROS parameter for one node (sim, virtual_center,
 #                       controller, recorder), repeatable
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 root=$FORMATION_ROOT
-usage() { sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//' >&2; }
+usage() { sed -n '2,22p' "$0" | sed 's/^# \{0,1\}//' >&2; }
 
 scenario=paper_tracking_connected
 duration=''
@@ -30,6 +32,8 @@ bag=''
 logs=''
 v_max=''
 omega_max=''
+link_delay=''
+link_loss=''
 declare -A extra=([sim]='' [virtual_center]='' [controller]='' [recorder]='')
 positional=0
 while (($#)); do
@@ -42,6 +46,8 @@ while (($#)); do
     --logs) logs=${2:?--logs needs a directory}; shift ;;
     --v-max) v_max=${2:?--v-max needs m/s}; shift ;;
     --omega-max) omega_max=${2:?--omega-max needs rad/s}; shift ;;
+    --link-delay) link_delay=${2:?--link-delay needs steps}; shift ;;
+    --link-loss) link_loss=${2:?--link-loss needs a probability}; shift ;;
     --param)
       spec=${2:?--param needs NODE:NAME:=VALUE}; node=${spec%%:*}
       [[ -v extra[$node] ]] || { echo "run.sh: --param: unknown node '$node'" >&2; exit 2; }
@@ -54,7 +60,8 @@ while (($#)); do
   shift
 done
 number='^[0-9]+([.][0-9]+)?([eE][-+]?[0-9]+)?$'
-for pair in "duration:$duration" "rate:$rate" "v-max:$v_max" "omega-max:$omega_max"; do
+for pair in "duration:$duration" "rate:$rate" "v-max:$v_max" "omega-max:$omega_max" \
+    "link-loss:$link_loss" "link-delay:$link_delay"; do
   value=${pair#*:}
   if [[ -n $value && ! $value =~ $number ]]; then
     echo "run.sh: --${pair%%:*} must be a non-negative number, got '$value'" >&2
@@ -66,6 +73,11 @@ as_float() { [[ $1 == *[.eE]* ]] && echo "$1" || echo "$1.0"; }
 [[ -z $rate ]] || rate=$(as_float "$rate")
 [[ -z $v_max ]] || v_max=$(as_float "$v_max")
 [[ -z $omega_max ]] || omega_max=$(as_float "$omega_max")
+[[ -z $link_loss ]] || link_loss=$(as_float "$link_loss")
+if [[ -n $link_delay && ! $link_delay =~ ^[0-9]+$ ]]; then
+  echo "run.sh: --link-delay must be a whole number of steps, got '$link_delay'" >&2
+  exit 2
+fi
 if [[ ! -f $scenario ]]; then
   for candidate in "$root/config/$scenario" "$root/config/$scenario.yaml"; do
     [[ -f $candidate ]] && { scenario=$candidate; break; }
@@ -100,6 +112,8 @@ fi
 ctrl_params=("${mode_params[@]}")
 [[ -n $v_max ]] && ctrl_params+=(-p "v_max:=$v_max")
 [[ -n $omega_max ]] && ctrl_params+=(-p "omega_max:=$omega_max")
+[[ -n $link_delay ]] && ctrl_params+=(-p "link_delay_steps:=$link_delay")
+[[ -n $link_loss ]] && ctrl_params+=(-p "link_loss:=$link_loss")
 wait_nodes='[/virtual_center'
 for i in $robots; do wait_nodes+=",/robot$i/controller"; done
 $record && wait_nodes+=',/recorder'

@@ -102,3 +102,58 @@ def test_a_controller_that_disappears_stops_the_run_naming_it(stack, probe):
     assert code == 3, stack.log('sim')
     log = stack.log('sim')
     assert '/robot2/controller' in log and 'no command from robot(s)' in log, log[-2000:]
+
+
+def test_injected_link_delay_and_loss_give_exactly_the_impaired_closed_loop(stack, probe):
+    """Independent expectation: the sampled-data loop with each neighbour error taken from
+    LinkImpairment.source_step, computed here in one process with the pure law."""
+    from formation_ctrl.control_law import control, mu, tracking_error
+    from formation_ctrl.controller_core import LinkImpairment
+    from formation_ctrl.scenario import step_time
+    from formation_ctrl.trajectory import desired_state
+    from unicycle_sim.kinematics import arc_step
+
+    duration, delay, loss, seed = 2.0, 2, 0.3, 11
+    recorder = run_lockstep(
+        stack,
+        probe,
+        'paper_tracking_connected',
+        duration,
+        controller_params=(
+            f'link_delay_steps:={delay}',
+            f'link_loss:={loss}',
+            f'link_seed:={seed}',
+        ),
+    )
+    scenario = load_scenario(CONFIG / 'paper_tracking_connected.yaml')
+    links = LinkImpairment(delay, loss, seed)
+    ids = scenario.robot_ids
+    q = np.stack([np.array(r.initial_pose, dtype=float) for r in scenario.robots], axis=1)
+    history: list[dict[int, np.ndarray]] = []
+    expected = []
+    for k in range(final_step(duration, scenario.period_ns) + 1):
+        t = step_time(k, scenario.period_ns)
+        ref = scenario.virtual_centre.reference(t)
+        desired = [desired_state(ref, *r.offset.evaluate(t)) for r in scenario.robots]
+        own = [tracking_error(q[:, c], desired[c], False) for c in range(len(ids))]
+        history.append({i: own[c][0] for c, i in enumerate(ids)})
+        expected.append(q.copy())
+        u = np.zeros((2, len(ids)))
+        for c, i in enumerate(ids):
+            couplings = [cp for cp in scenario.couplings(i) if cp.c_x or cp.c_y]
+            used = {}
+            for cp in couplings:
+                s = links.source_step(cp.neighbour, i, k)
+                if s is not None:
+                    used[cp.neighbour] = history[s][cp.neighbour]
+            present = [cp for cp in couplings if cp.neighbour in used]
+            m = mu(own[c][0], used, scenario.robots[c].gains, present)
+            u[:, c] = control(q[:, c], desired[c], own[c][1], m, scenario.robots[c].gains)
+        q = arc_step(q, u[0], u[1], scenario.period_ns * 1e-9)
+    expected_poses = np.array(expected)
+    for col, i in enumerate(ids):
+        _, poses = recorder.poses(i)
+        deviation = np.max(np.abs(poses - expected_poses[:, :, col]))
+        assert deviation < POSE_TOLERANCE, f'robot {i}: {deviation:.3g}'
+    unimpaired = simulate_sampled(scenario, t_end=duration)
+    assert np.max(np.abs(recorder.poses(2)[1] - unimpaired.poses[:, :, 1])) > 1e-3

@@ -16,6 +16,7 @@ The calls, and their order, are exactly those of the sampled-data reference simu
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ __all__ = [
     'ErrorSample',
     'HeadingUnwrapper',
     'Limits',
+    'LinkImpairment',
     'RobotController',
     'desired_from_reference',
     'extrapolate_reference',
@@ -64,6 +66,63 @@ class Limits:
 
 
 @dataclass(frozen=True)
+class LinkImpairment:
+    """Injected delay and loss on the links from neighbours to this robot (experiments).
+
+    A neighbour's tracking error of step s is used ``delay_steps`` steps late, and each
+    message is lost with probability ``loss``; a lost message is replaced by the newest
+    earlier one that was not lost. Loss is a deterministic function of ``(seed, sender,
+    receiver, step)``, so lockstep runs with impairment stay reproducible.
+    """
+
+    delay_steps: int = 0
+    loss: float = 0.0
+    seed: int = 0
+
+    #: Longest delay plus run of losses a controller buffers for [steps].
+    MAX_LAG = 50
+
+    def __post_init__(self) -> None:
+        if isinstance(self.delay_steps, bool) or not isinstance(
+            self.delay_steps, int | np.integer
+        ):
+            raise FormationError(
+                f'LinkImpairment.delay_steps must be an integer, got {self.delay_steps!r}'
+            )
+        if not 0 <= self.delay_steps < self.MAX_LAG:
+            raise FormationError(
+                f'LinkImpairment.delay_steps must be in [0, {self.MAX_LAG}), '
+                f'got {self.delay_steps}'
+            )
+        if not (0.0 <= self.loss < 1.0):
+            raise FormationError(f'LinkImpairment.loss must be in [0, 1), got {self.loss!r}')
+
+    @property
+    def active(self) -> bool:
+        return self.delay_steps > 0 or self.loss > 0.0
+
+    def lost(self, sender: int, receiver: int, step: int) -> bool:
+        """Whether the error of ``step`` from ``sender`` to ``receiver`` is lost."""
+        if self.loss <= 0.0:
+            return False
+        key = f'{self.seed}:{sender}:{receiver}:{step}'.encode()
+        draw = int.from_bytes(hashlib.blake2b(key, digest_size=8).digest(), 'big') / 2.0**64
+        return draw < self.loss
+
+    def source_step(self, sender: int, receiver: int, step: int) -> int | None:
+        """The step whose error from ``sender`` the receiver uses at ``step`` (None: none yet).
+
+        Runs of losses longer than MAX_LAG - delay_steps count as a cut link (None).
+        """
+        s = step - self.delay_steps
+        while s >= 0 and self.lost(sender, receiver, s):
+            s -= 1
+            if step - s >= self.MAX_LAG:
+                return None
+        return s if s >= 0 else None
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """Everything robot ``robot_id``'s controller may know.
 
@@ -71,7 +130,8 @@ class ControllerConfig:
     control period [ns]; ``initial_heading`` [rad] the branch the first odometry heading is
     unwrapped to; ``stale_after`` [s]: a neighbour whose latest tracking error is older than
     this (relative to the robot's own state) is treated as absent (its coupling term drops out
-    of mu_i); ``limits`` optional actuator limits applied after the law.
+    of mu_i); ``limits`` optional actuator limits applied after the law; ``links`` optional
+    injected delay and loss on the incoming neighbour links.
     """
 
     robot_id: int
@@ -83,6 +143,7 @@ class ControllerConfig:
     initial_heading: float
     stale_after: float = 0.25
     limits: Limits = Limits()
+    links: LinkImpairment = LinkImpairment()
 
     @classmethod
     def from_scenario(
@@ -91,6 +152,7 @@ class ControllerConfig:
         robot_id: int,
         stale_after: float = 0.25,
         limits: Limits | None = None,
+        links: LinkImpairment | None = None,
     ) -> ControllerConfig:
         """Extract what robot ``robot_id`` may know from a whole scenario (a FormationError
         names an unknown robot)."""
@@ -110,6 +172,7 @@ class ControllerConfig:
             initial_heading=float(spec.initial_pose[2]),
             stale_after=stale_after,
             limits=limits if limits is not None else Limits(),
+            links=links if links is not None else LinkImpairment(),
         )
 
     @property

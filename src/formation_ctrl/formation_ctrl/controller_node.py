@@ -36,6 +36,7 @@ from .controller_core import (
     ControllerConfig,
     ErrorSample,
     Limits,
+    LinkImpairment,
     RobotController,
     step_of,
 )
@@ -87,6 +88,29 @@ class ControllerNode(Node):
             0.0,
             ParameterDescriptor(
                 description='|omega| limit [rad/s]; 0 = none', type=p.PARAMETER_DOUBLE
+            ),
+        )
+        self.declare_parameter(
+            'link_delay_steps',
+            0,
+            ParameterDescriptor(
+                description='experiment: use neighbour errors this many steps late',
+                type=p.PARAMETER_INTEGER,
+            ),
+        )
+        self.declare_parameter(
+            'link_loss',
+            0.0,
+            ParameterDescriptor(
+                description='experiment: probability that a neighbour message is lost',
+                type=p.PARAMETER_DOUBLE,
+            ),
+        )
+        self.declare_parameter(
+            'link_seed',
+            0,
+            ParameterDescriptor(
+                description='seed of the injected losses', type=p.PARAMETER_INTEGER
             ),
         )
         self.declare_parameter(
@@ -156,7 +180,14 @@ class ControllerNode(Node):
             raise FormationError(
                 f'parameter stale_after: must be a positive number, got {stale_after!r}'
             )
-        return ControllerConfig.from_scenario(load_scenario(path), robot_id, stale_after, limits)
+        links = LinkImpairment(
+            int(self.get_parameter('link_delay_steps').value),
+            float(self.get_parameter('link_loss').value),
+            int(self.get_parameter('link_seed').value),
+        )
+        return ControllerConfig.from_scenario(
+            load_scenario(path), robot_id, stale_after, limits, links
+        )
 
     # -- inputs ----------------------------------------------------------------------------
     def reference_callback(self, msg: VirtualCenter) -> None:
@@ -175,7 +206,7 @@ class ControllerNode(Node):
     def neighbour_callback(self, msg: TrackingError) -> None:
         j = msg.robot_id
         steps = self.neighbour_steps.get(j)
-        if steps is None:
+        if steps is None or self.config.links.lost(j, self.config.robot_id, msg.step):
             return
         e = np.array((msg.ex, msg.ey))
         steps[msg.step] = e
@@ -213,8 +244,13 @@ class ControllerNode(Node):
     def _neighbour_errors(self, sample: ErrorSample, force: bool) -> dict[int, np.ndarray] | None:
         """The neighbour errors to use for ``sample``, or None to keep waiting."""
         errors: dict[int, np.ndarray] = {}
+        links = self.config.links
+        i = self.config.robot_id
         for j, steps in self.neighbour_steps.items():
-            e = steps.get(sample.step)
+            wanted = links.source_step(j, i, sample.step) if links.active else sample.step
+            if wanted is None:
+                continue  # injected impairment: nothing from j yet (its term drops out)
+            e = steps.get(wanted)
             if e is not None:
                 errors[j] = e
                 continue
