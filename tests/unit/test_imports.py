@@ -22,6 +22,7 @@ PURE_MODULES = (
     'unicycle_sim.kinematics',
     'unicycle_sim.fleet',
     'unicycle_sim.errors',
+    'unicycle_sim.collisions',
 )
 
 

@@ -143,6 +143,8 @@ class ControllerNode(Node):
         self.ever_stale: set[int] = set()
         self.first_t: float | None = None
         self.pending_ns = 0
+        self.steps_computed = 0
+        self.steps_saturated = 0
 
         i = self.config.robot_id
         self.error_pub = self.create_publisher(
@@ -285,7 +287,27 @@ class ControllerNode(Node):
             return
         self.pending = None
         command = self.core.command(sample, errors)
+        self.steps_computed += 1
+        if command.saturated:
+            self.steps_saturated += 1
+            if self.steps_saturated == 1:
+                self.get_logger().warn(
+                    f'actuator limit reached at step {sample.step}: law v={command.v_law:.3g} '
+                    f'omega={command.omega_law:.3g} clipped to v={command.v:.3g} '
+                    f'omega={command.omega:.3g} (logged once; summary at shutdown)'
+                )
         self._publish_command(sample, command)
+
+    def report(self) -> str:
+        """One line on what the limits did over the run."""
+        limits = self.config.limits
+        if not limits.active:
+            return f'{self.steps_computed} steps computed, no actuator limits'
+        share = 100.0 * self.steps_saturated / max(self.steps_computed, 1)
+        return (
+            f'{self.steps_computed} steps computed; limits v_max={limits.v_max:g} m/s, '
+            f'omega_max={limits.omega_max:g} rad/s clipped {self.steps_saturated} ({share:.1f} %)'
+        )
 
     def _publish_command(self, sample: ErrorSample, command: Command) -> None:
         i = self.config.robot_id
@@ -331,6 +353,7 @@ def main(args: list[str] | None = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        print(f'controller {node.config.robot_id}: {node.report()}', flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -43,6 +43,7 @@ from formation_ctrl.scenario import Scenario, load_scenario
 from formation_msgs.msg import PerturbationEvent, StepCommand
 from formation_msgs.srv import Perturb
 
+from .collisions import ProximityMonitor
 from .errors import PerturbationError
 from .fleet import Fleet, check_perturbation
 
@@ -94,6 +95,14 @@ class UnicycleSimNode(Node):
             0.5,
             _descriptor(
                 'real time: a due step waits at most this fraction of a step for late commands',
+                p.PARAMETER_DOUBLE,
+            ),
+        )
+        self.declare_parameter(
+            'contact_distance',
+            0.1,
+            _descriptor(
+                'report robots closer than this [m] (centre to centre); 0 = never',
                 p.PARAMETER_DOUBLE,
             ),
         )
@@ -181,6 +190,10 @@ class UnicycleSimNode(Node):
         self.ids = sc.robot_ids
         self.fleet = Fleet(self.ids, [[r.initial_pose[k] for r in sc.robots] for k in range(3)])
         self.scheduled_steps = sc.perturbation_steps(self.step_ns)
+        contact = float(self._param('contact_distance'))
+        if not (contact >= 0.0 and math.isfinite(contact)):
+            raise ScenarioError(f'parameter contact_distance: invalid value {contact!r}')
+        self.proximity = ProximityMonitor(self.ids, contact)
         self.queued: list[tuple[int, float, float, float]] = []
         self.wait_nodes = [n for n in self._param('wait_for_nodes') if n]
         if self._param('wait_for_stack'):
@@ -349,6 +362,12 @@ class UnicycleSimNode(Node):
         for q in self.scheduled_steps.get(self.k, ()):
             self._apply(q.robot, q.dx, q.dy, q.dtheta, 'scheduled')
         self._apply_queued()
+        for c in self.proximity.update(self.t_ns * 1e-9, self.fleet.poses):
+            self.get_logger().warn(
+                f'contact: robots {c.pair[0]} and {c.pair[1]} are {c.min_distance:.3f} m apart '
+                f'(< contact_distance {self.proximity.limit:g} m) at t = {self.t_ns * 1e-9:.3f} s'
+                f'{"" if c.episodes == 1 else f" (episode {c.episodes})"}'
+            )
         self._publish_state(self.t_ns, clock=self.k % self.clock_every == 0)
         self.last_step_wall = self.steady.now().nanoseconds
 
@@ -543,6 +562,21 @@ class UnicycleSimNode(Node):
             f'run complete: t = {t:.3f} s, {self.steps_done} steps in {wall:.2f} s wall '
             f'({rate:.0f} steps/s, real-time factor {t / max(wall, 1e-9):.2f})'
         )
+        closest = self.proximity.closest()
+        if closest is not None:
+            touching = [c for c in self.proximity.contacts.values() if c.steps_in_contact]
+            self.get_logger().info(
+                f'proximity: closest approach {closest.min_distance:.3f} m (robots '
+                f'{closest.pair[0]} and {closest.pair[1]} at t = {closest.min_time:.3f} s); '
+                + (
+                    ', '.join(
+                        f'{c.pair[0]}-{c.pair[1]}: {c.steps_in_contact} steps in contact'
+                        for c in touching
+                    )
+                    if touching
+                    else f'no pair closer than {self.proximity.limit:g} m'
+                )
+            )
         if not self.lockstep and len(self.tick_walls) > 1:
             gaps = np.diff(np.array(self.tick_walls)) * 1e-6
             self.get_logger().info(

@@ -1,0 +1,74 @@
+"""Inter-robot proximity monitoring (the paper's future work names collision avoidance).
+
+The law itself has no collision avoidance; the simulator reports when two robots come closer
+than a distance (their size) so that a run's report says whether a formation manoeuvre would
+have been safe. Pure: the simulator node feeds it the poses of every step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ['Contact', 'ProximityMonitor', 'pairwise_distances']
+
+
+def pairwise_distances(poses: ArrayLike) -> NDArray[np.float64]:
+    """Distances [m] between every two robots, ``(N, N)``, from ``poses (3, N)`` [m; world]."""
+    q = np.asarray(poses, dtype=np.float64)
+    d = q[:2, :, None] - q[:2, None, :]
+    return np.sqrt(np.sum(d * d, axis=0))
+
+
+@dataclass
+class Contact:
+    """One pair's record: closest approach [m] and when, and steps spent closer than the limit."""
+
+    pair: tuple[int, int]
+    min_distance: float = float('inf')
+    min_time: float = 0.0
+    steps_in_contact: int = 0
+    episodes: int = 0
+    in_contact: bool = field(default=False, repr=False)
+
+
+class ProximityMonitor:
+    """Tracks every pair of robots against a contact distance ``limit`` [m] (0 = no limit)."""
+
+    def __init__(self, robot_ids: Sequence[int], limit: float) -> None:
+        if not (limit >= 0.0 and np.isfinite(limit)):
+            raise ValueError(f'contact distance must be a finite number >= 0, got {limit!r}')
+        self.ids = tuple(robot_ids)
+        self.limit = float(limit)
+        n = len(self.ids)
+        self._rows, self._cols = np.triu_indices(n, k=1)
+        self.contacts = {
+            (self.ids[a], self.ids[b]): Contact((self.ids[a], self.ids[b]))
+            for a, b in zip(self._rows, self._cols, strict=True)
+        }
+
+    def update(self, t: float, poses: ArrayLike) -> list[Contact]:
+        """Record the poses ``(3, N)`` at time t [s]; return the pairs that just came closer
+        than the limit (each new episode once)."""
+        d = pairwise_distances(poses)[self._rows, self._cols]
+        started = []
+        for a, b, dist in zip(self._rows, self._cols, d, strict=True):
+            c = self.contacts[(self.ids[a], self.ids[b])]
+            if dist < c.min_distance:
+                c.min_distance = float(dist)
+                c.min_time = t
+            close = dist < self.limit
+            if close:
+                c.steps_in_contact += 1
+                if not c.in_contact:
+                    c.episodes += 1
+                    started.append(c)
+            c.in_contact = close
+        return started
+
+    def closest(self) -> Contact | None:
+        """The pair that came closest over the run (None with fewer than two robots)."""
+        return min(self.contacts.values(), key=lambda c: c.min_distance, default=None)
