@@ -152,6 +152,13 @@ def cpu_seconds(pid: int) -> float:
 def run_controller(i: int, neighbours: list[int]) -> None:
     rclpy.init()
     node = BareController(i, neighbours)
+    parent = os.getppid()
+
+    def orphan_check() -> None:
+        if os.getppid() != parent:  # the benchmark died: do not linger
+            rclpy.try_shutdown()
+
+    node.create_timer(1.0, orphan_check)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -4,8 +4,9 @@ It knows only its own part of the scenario (:class:`ControllerConfig`: its gains
 neighbours with their coupling gains, its offset) and subscribes to exactly three kinds of
 topic: its own /robot{i}/odom, /virtual_center, and /robot{j}/tracking_error of each
 neighbour j. Per odometry message (step k) it publishes its tracking error for step k; once
-the errors of its neighbours for step k are in, it publishes its command (Twist on
-/robot{i}/cmd_vel in real time, StepCommand on /robot{i}/step_cmd in lockstep) and a
+the errors of its neighbours for step k are in, it publishes its command (StepCommand on
+/robot{i}/step_cmd, which the simulator uses, and in real time also Twist on
+/robot{i}/cmd_vel for anything that listens to velocity commands) and a
 ControllerStatus. The maths is :mod:`formation_ctrl.controller_core`; this file only converts.
 
 Missing or stale neighbours (docs/nodes.md): in lockstep the controller waits (the simulator
@@ -151,10 +152,12 @@ class ControllerNode(Node):
             TrackingError, f'/robot{i}/tracking_error', STACK_QOS
         )
         self.status_pub = self.create_publisher(ControllerStatus, f'/robot{i}/status', STACK_QOS)
-        if self.lockstep:
-            self.cmd_pub = self.create_publisher(StepCommand, f'/robot{i}/step_cmd', STACK_QOS)
-        else:
-            self.cmd_pub = self.create_publisher(Twist, f'/robot{i}/cmd_vel', STACK_QOS)
+        self.step_cmd_pub = self.create_publisher(StepCommand, f'/robot{i}/step_cmd', STACK_QOS)
+        self.twist_pub = (
+            None
+            if self.lockstep
+            else self.create_publisher(Twist, f'/robot{i}/cmd_vel', STACK_QOS)
+        )
         odom_qos = STACK_QOS if self.lockstep else LATEST_QOS
         self.create_subscription(Odometry, f'/robot{i}/odom', self.odom_callback, odom_qos)
         self.create_subscription(
@@ -312,15 +315,15 @@ class ControllerNode(Node):
     def _publish_command(self, sample: ErrorSample, command: Command) -> None:
         i = self.config.robot_id
         stamp = time_msg(self.pending_ns)
-        if self.lockstep:
-            msg = StepCommand(robot_id=i, step=sample.step, v=command.v, omega=command.omega)
-            msg.header.stamp = stamp
-            msg.header.frame_id = f'robot{i}/base_link'
-        else:
-            msg = Twist()
-            msg.linear.x = command.v
-            msg.angular.z = command.omega
-        self.cmd_pub.publish(msg)
+        msg = StepCommand(robot_id=i, step=sample.step, v=command.v, omega=command.omega)
+        msg.header.stamp = stamp
+        msg.header.frame_id = f'robot{i}/base_link'
+        self.step_cmd_pub.publish(msg)
+        if self.twist_pub is not None:
+            twist = Twist()
+            twist.linear.x = command.v
+            twist.angular.z = command.omega
+            self.twist_pub.publish(twist)
         if self.status_every and sample.step % self.status_every == 0:
             status = ControllerStatus(
                 robot_id=i,

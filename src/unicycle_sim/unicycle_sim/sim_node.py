@@ -99,6 +99,15 @@ class UnicycleSimNode(Node):
             ),
         )
         self.declare_parameter(
+            'twist_commands',
+            False,
+            _descriptor(
+                'real time: take commands as Twist on /robot{i}/cmd_vel (any driver, e.g. a '
+                "teleop) instead of the controllers' step-tagged StepCommand",
+                p.PARAMETER_BOOL,
+            ),
+        )
+        self.declare_parameter(
             'contact_distance',
             0.1,
             _descriptor(
@@ -219,21 +228,23 @@ class UnicycleSimNode(Node):
             self.odom_msgs[i] = msg
         self.pending: dict[int, tuple[float, float]] = {}
         self.cmd_subs = []
+        self.twist_commands = bool(self._param('twist_commands')) and not self.lockstep
         for i in self.ids:
-            if self.lockstep:
-                sub = self.create_subscription(
-                    StepCommand, f'/robot{i}/step_cmd', self.step_command_callback, STACK_QOS
-                )
-            else:
+            if self.twist_commands:
                 sub = self.create_subscription(
                     Twist,
                     f'/robot{i}/cmd_vel',
                     lambda msg, i=i: self.cmd_vel_callback(msg, i),
                     LATEST_QOS,
                 )
+            else:
+                sub = self.create_subscription(
+                    StepCommand, f'/robot{i}/step_cmd', self.step_command_callback, STACK_QOS
+                )
             self.cmd_subs.append(sub)
         self.held = np.zeros((2, len(self.ids)))
         self.fresh: set[int] = set()
+        self.held_step: dict[int, int] = {}
         self.last_cmd_wall: dict[int, int] = {}
         self.stopped_robots: set[int] = set()
         self.misses = 0
@@ -377,6 +388,9 @@ class UnicycleSimNode(Node):
             self._apply(robot_id, dx, dy, dtheta, 'service')
 
     def step_command_callback(self, msg: StepCommand) -> None:
+        if not self.lockstep:
+            self._real_time_command(msg.robot_id, msg.v, msg.omega, msg.step)
+            return
         if not self.started or self.finished or msg.step != self.k:
             return
         if msg.robot_id not in self.fleet.robot_ids:
@@ -418,9 +432,17 @@ class UnicycleSimNode(Node):
 
     # -- real time -------------------------------------------------------------------------
     def cmd_vel_callback(self, msg: Twist, robot_id: int) -> None:
-        if not self.started or self.finished:
+        self._real_time_command(robot_id, msg.linear.x, msg.angular.z, None)
+
+    def _real_time_command(self, robot_id: int, v: float, omega: float, step: int | None) -> None:
+        """Hold a command; it is fresh for the due step if it was computed for it.
+
+        ``step`` is the control step the command was computed for (None for a Twist, which is
+        taken as fresh on arrival). A late command (for an earlier step) is still held, as the
+        newest known, but the due step keeps waiting (up to its deadline) for its own.
+        """
+        if not self.started or self.finished or robot_id not in self.fleet.robot_ids:
             return
-        v, omega = msg.linear.x, msg.angular.z
         if not (math.isfinite(v) and math.isfinite(omega)):
             if robot_id not in self.bad_command_logged:
                 self.bad_command_logged.add(robot_id)
@@ -430,9 +452,16 @@ class UnicycleSimNode(Node):
                 )
             return
         col = self.fleet.column(robot_id)
+        newest = self.held_step.get(robot_id, -1)
+        if step is not None and step < newest:
+            return  # an older command overtaken by a newer one
         self.held[0, col] = v
         self.held[1, col] = omega
-        self.fresh.add(robot_id)
+        if step is not None:
+            self.held_step[robot_id] = step
+        due = (self.k * self.step_ns) // self.period_ns
+        if step is None or step >= due:
+            self.fresh.add(robot_id)
         now = self.steady.now().nanoseconds
         self.last_cmd_wall[robot_id] = now
         all_in = all(i in self.fresh or i in self.stopped_robots for i in self.ids)
