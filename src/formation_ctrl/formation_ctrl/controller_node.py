@@ -27,7 +27,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
@@ -351,12 +351,17 @@ def main(args: list[str] | None = None) -> None:
         print(f'controller: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
+    # An executor of our own, shut down before destroy_node: a spin interrupted by a signal
+    # can leave the node's handles held by the executor's suspended wait, and destroy_node
+    # would then spin forever waiting for them.
+    executor = SingleThreadedExecutor()
     try:
-        rclpy.spin(node)
+        rclpy.spin(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         print(f'controller {node.config.robot_id}: {node.report()}', flush=True)
+        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -15,7 +15,7 @@ import sys
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
@@ -86,11 +86,16 @@ def main(args: list[str] | None = None) -> None:
         print(f'virtual_center: {err}', file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
+    # An executor of our own, shut down before destroy_node: a spin interrupted by a signal
+    # can leave the node's handles held by the executor's suspended wait, and destroy_node
+    # would then spin forever waiting for them.
+    executor = SingleThreadedExecutor()
     try:
-        rclpy.spin(node)
+        rclpy.spin(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
 
