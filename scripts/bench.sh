@@ -65,7 +65,7 @@ PY
 if [[ -f $root/benchmarks/recorder_throughput.py ]]; then
   echo
   echo '## Recorder throughput'
-  python "$root/benchmarks/recorder_throughput.py" | tee -a "$out"
+  python "$root/benchmarks/recorder_throughput.py" --markdown
 fi
 echo
 echo "raw results: $out"

@@ -194,10 +194,16 @@ recorder_pid=${pids[recorder]:-}
 unset 'pids[recorder]'
 for pid in "${pids[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
 for node in "${!pids[@]}"; do
+  # A node gets 10 s to exit on SIGINT; one that hangs is killed and reported (not a failure
+  # of the run, whose data is complete).
+  if ! timeout 10 tail --pid="${pids[$node]}" -f /dev/null 2>/dev/null; then
+    echo "run.sh: node $node did not exit within 10 s of SIGINT; killing it" >&2
+    kill -KILL "${pids[$node]}" 2>/dev/null || true
+  fi
   if ! wait "${pids[$node]}" 2>/dev/null; then
     code=$?
-    # 130 = stopped by our SIGINT while shutting down (normal); anything else is a failure.
-    if ((code != 0 && code != 130)); then
+    # 130 = stopped by our SIGINT while shutting down (normal), 137 = killed above.
+    if ((code != 0 && code != 130 && code != 137)); then
       echo "run.sh: node $node exited with $code while stopping; see $logs/$node.log" >&2
       status=1
     fi

@@ -169,6 +169,7 @@ class Probe:
         self.node = rclpy.create_node('test_probe', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.subscriptions: dict[str, Any] = {}
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -209,8 +210,14 @@ class Probe:
             if transient_local
             else DurabilityPolicy.VOLATILE,
         )
-        self.node.create_subscription(msg_type, topic, received.append, qos, raw=raw)
+        self.subscriptions[topic] = self.node.create_subscription(
+            msg_type, topic, received.append, qos, raw=raw
+        )
         return received
+
+    def matched(self, topic: str) -> int:
+        """How many publishers the probe's subscription to ``topic`` has matched."""
+        return self.subscriptions[topic].get_publisher_count()
 
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
         client = self.node.create_client(srv_type, name)

@@ -55,9 +55,7 @@ def test_each_message_survives_a_round_trip_through_another_process(stack, probe
     publisher = probe.node.create_publisher(msg_type, '/in', qos)
     received = probe.collect(msg_type, '/out')
     probe.wait_for(
-        lambda: (
-            publisher.get_subscription_count() >= 1 and probe.node.count_publishers('/out') >= 1
-        ),
+        lambda: publisher.get_subscription_count() >= 1 and probe.matched('/out') >= 1,
         30,
         'the peer process to match /in and /out',
     )
@@ -76,9 +74,7 @@ def test_a_raw_subscription_receives_the_serialized_bytes(stack, probe):
     publisher = probe.node.create_publisher(TrackingError, '/in', qos)
     raw = probe.collect(TrackingError, '/out', raw=True)
     probe.wait_for(
-        lambda: (
-            publisher.get_subscription_count() >= 1 and probe.node.count_publishers('/out') >= 1
-        ),
+        lambda: publisher.get_subscription_count() >= 1 and probe.matched('/out') >= 1,
         30,
         'the peer process to match /in and /out',
     )

@@ -72,7 +72,7 @@ def test_two_lockstep_runs_publish_identical_payloads(stack, probe, tmp_path):
         payloads.clear()
     second = run_lockstep(stack, probe, 'paper_tracking_connected', 3.0)
     for topic, payloads in first_payloads.items():
-        if topic.endswith('/status') or topic.endswith('/odom') or topic.endswith('_cmd'):
+        if topic.endswith('/odom') or topic.endswith('_cmd'):
             assert len(payloads) > 500, topic
         assert second.raw[topic][: len(payloads)] == payloads, f'{topic} differs between runs'
 

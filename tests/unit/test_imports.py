@@ -23,6 +23,14 @@ PURE_MODULES = (
     'unicycle_sim.fleet',
     'unicycle_sim.errors',
     'unicycle_sim.collisions',
+    'formation_ctrl.bag_errors',
+    'formation_ctrl.bag_io',
+    'formation_ctrl.bag_tool',
+    'formation_ctrl.run_data',
+    'formation_ctrl.metrics',
+    'formation_ctrl.plotting',
+    'formation_ctrl.plot_cli',
+    'formation_ctrl.reproduce_paper',
 )
 
 

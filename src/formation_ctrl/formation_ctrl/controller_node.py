@@ -9,11 +9,12 @@ the errors of its neighbours for step k are in, it publishes its command (StepCo
 /robot{i}/cmd_vel for anything that listens to velocity commands) and a
 ControllerStatus. The maths is :mod:`formation_ctrl.controller_core`; this file only converts.
 
-Missing or stale neighbours (docs/nodes.md): in lockstep the controller waits (the simulator
-names whoever is silent). In real time it waits for a live neighbour's error of step k until
-its own next odometry arrives, then uses that neighbour's latest error; a neighbour with no
-error newer than ``stale_after`` seconds is left out of mu_i (as if the link were cut) until it
-speaks again. Each change is logged once.
+Neighbour data (docs/nodes.md): in lockstep the controller waits for every neighbour's error
+of step k (the simulator names whoever is silent). In real time it computes at once with the
+newest error of each neighbour (of step k if already in, else of an earlier step), which keeps
+the command latency to one hop; ``wait_for_neighbours`` makes it wait for step k instead, up to
+its own next odometry. A neighbour with no error newer than ``stale_after`` seconds is left
+out of mu_i (as if the link were cut) until it speaks again. Each change is logged once.
 """
 
 from __future__ import annotations
@@ -115,6 +116,15 @@ class ControllerNode(Node):
             ),
         )
         self.declare_parameter(
+            'wait_for_neighbours',
+            False,
+            ParameterDescriptor(
+                description="real time: wait for the neighbours' errors of the same step "
+                '(up to the next odometry) instead of using the newest ones at once',
+                type=p.PARAMETER_BOOL,
+            ),
+        )
+        self.declare_parameter(
             'status_period',
             0.05,
             ParameterDescriptor(
@@ -126,6 +136,7 @@ class ControllerNode(Node):
         self.config = self._load_config()
         self.core = RobotController(self.config)
         self.lockstep = bool(self.get_parameter('lockstep').value)
+        self.wait_for_neighbours = bool(self.get_parameter('wait_for_neighbours').value)
         self.period_ns = self.config.period_ns
         status_period = float(self.get_parameter('status_period').value)
         if not math.isfinite(status_period):
@@ -244,7 +255,7 @@ class ControllerNode(Node):
         )
         self.pending = sample
         self.pending_ns = t_ns
-        self._try_command(force=False)
+        self._try_command(force=not (self.lockstep or self.wait_for_neighbours))
 
     def _neighbour_errors(self, sample: ErrorSample, force: bool) -> dict[int, np.ndarray] | None:
         """The neighbour errors to use for ``sample``, or None to keep waiting."""

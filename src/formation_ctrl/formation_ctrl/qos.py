@@ -24,10 +24,19 @@ CLOCK_QOS = QoSProfile(
 )
 
 #: Real-time inputs where only the newest sample matters (a controller's odometry, the
-#: simulator's commands): a backlog would feed the loop stale data.
+#: simulator's commands): a backlog would feed the loop stale data. Transient local, so a
+#: subscriber that matches just after the first sample still gets it.
 LATEST_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+#: One-shot state (a recorder's "ready"): the last message, kept for late subscribers.
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

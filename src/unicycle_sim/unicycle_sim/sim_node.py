@@ -35,9 +35,10 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import String
 
 from formation_ctrl.errors import ScenarioError
-from formation_ctrl.qos import CLOCK_QOS, LATEST_QOS, STACK_QOS
+from formation_ctrl.qos import CLOCK_QOS, LATCHED_QOS, LATEST_QOS, STACK_QOS
 from formation_ctrl.ros_convert import fill_odometry, time_msg
 from formation_ctrl.scenario import Scenario, load_scenario
 from formation_msgs.msg import PerturbationEvent, StepCommand
@@ -208,6 +209,12 @@ class UnicycleSimNode(Node):
         if self._param('wait_for_stack'):
             self.wait_nodes += [f'/robot{i}/controller' for i in self.ids] + ['/virtual_center']
         self.wait_nodes = list(dict.fromkeys(self.wait_nodes))
+        # A recorder says when all its subscriptions exist; until then the run must not start.
+        self.recorder_ready = '/recorder' not in self.wait_nodes
+        if not self.recorder_ready:
+            self.create_subscription(
+                String, '/recorder/ready', self.recorder_ready_callback, LATCHED_QOS
+            )
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.started = False
         self.finished = False
@@ -280,11 +287,21 @@ class UnicycleSimNode(Node):
         }
         return [n for n in self.wait_nodes if n not in present]
 
+    def recorder_ready_callback(self, msg: String) -> None:
+        if not self.recorder_ready:
+            self.recorder_ready = True
+            self.get_logger().info(f'the recorder is ready ({msg.data})')
+
     def _unmatched(self) -> list[str]:
-        unmatched = []
+        unmatched = [] if self.recorder_ready else ['/recorder/ready']
         for pub in (self.clock_pub, self.event_pub, *self.odom_pubs.values()):
             if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
                 unmatched.append(pub.topic_name)
+            elif '/recorder' in self.wait_nodes and not any(
+                info.node_name == 'recorder' and info.node_namespace == '/'
+                for info in self.get_subscriptions_info_by_topic(pub.topic_name)
+            ):
+                unmatched.append(f'{pub.topic_name} (recorder)')
         for i, sub in zip(self.ids, self.cmd_subs, strict=True):
             if f'/robot{i}/controller' in self.wait_nodes and sub.get_publisher_count() < 1:
                 unmatched.append(sub.topic_name)

@@ -1,0 +1,7 @@
+"""Errors of the recording, replay and plotting tools (bags, run data, figures)."""
+
+from .errors import FormationError
+
+
+class BagError(FormationError):
+    """A bag cannot be written, read, repaired or turned into run data; the message names it."""

@@ -1,0 +1,88 @@
+"""Command line for bags without ROS: ``repair`` (scripts/bag_repair.sh) and ``info``.
+
+Usage::
+
+    python -m formation_ctrl.bag_tool repair BAG [--no-backup] [--force]
+    python -m formation_ctrl.bag_tool info BAG [--json]
+
+``repair`` makes a bag whose recorder was killed open again (see
+:func:`formation_ctrl.bag_io.repair_bag`) and prints what it recovered; exit status 0 on
+success (also when the bag was already complete), 1 if the bag cannot be repaired.
+``info`` prints the topics, types, counts, time range and custom data of a complete bag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from .bag_errors import BagError
+from .bag_io import open_bag, repair_bag
+
+
+def _repair(args: argparse.Namespace) -> int:
+    report = repair_bag(args.bag, backup=not args.no_backup, force=args.force)
+    if report.was_complete:
+        print(f'{report.path}: complete, {report.messages} messages (nothing to repair)')
+        return 0
+    print(
+        f'{report.path}: repaired: {report.messages} messages in {report.chunks} chunks '
+        f'recovered, {report.dropped_bytes} bytes of unreadable tail dropped'
+    )
+    if report.backup is not None:
+        print(f'{report.path}: the original file is kept as {report.backup}')
+    for topic, count in sorted(report.counts.items()):
+        print(f'  {topic}: {count}')
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    info = open_bag(args.bag)
+    custom = {k: v for k, v in info.custom_data.items() if k != 'scenario_yaml'}
+    summary: dict[str, object] = {
+        'bag': str(info.path),
+        'file': str(info.mcap_path),
+        'messages': info.message_count,
+        'start_ns': info.start_ns,
+        'end_ns': info.end_ns,
+        'duration_s': (info.end_ns - info.start_ns) * 1e-9,
+        'topics': {t.name: {'type': t.type_name, 'count': t.count} for t in info.topics.values()},
+        'custom_data': custom,
+    }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(f'bag:      {summary["bag"]}')
+    print(f'messages: {info.message_count} over {(info.end_ns - info.start_ns) * 1e-9:.3f} s')
+    width = max((len(t) for t in info.topics), default=1)
+    for topic in sorted(info.topics.values(), key=lambda t: t.name):
+        print(f'  {topic.name:<{width}}  {topic.count:>8}  {topic.type_name}')
+    for key, value in custom.items():
+        print(f'{key}: {value}')
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog='python -m formation_ctrl.bag_tool', description='Repair or describe a bag.'
+    )
+    sub = parser.add_subparsers(dest='command', required=True)
+    repair = sub.add_parser('repair', help='make a bag of a killed recorder open again')
+    repair.add_argument('bag', help='bag directory (or its MCAP file)')
+    repair.add_argument('--no-backup', action='store_true', help='do not keep the old file')
+    repair.add_argument('--force', action='store_true', help='rewrite even a complete bag')
+    info = sub.add_parser('info', help='topics, counts and custom data of a bag')
+    info.add_argument('bag', help='bag directory (or its MCAP file)')
+    info.add_argument('--json', action='store_true', help='print JSON')
+    args = parser.parse_args(argv)
+    try:
+        return _repair(args) if args.command == 'repair' else _info(args)
+    except BagError as exc:
+        print(f'bag_tool: {exc}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
