@@ -43,12 +43,11 @@ from types import FrameType
 from typing import Any
 
 import rclpy
-import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -61,10 +60,8 @@ from formation_ctrl.bag_errors import BagError
 from formation_ctrl.bag_io import code_version, workspace_root
 from formation_ctrl.errors import FormationError
 
-try:  # imported before the node exists: the node must subscribe soon after it appears
-    from formation_ctrl.scenario import load_scenario
-except ImportError:  # a workspace without the scenario module: read robots[*].id directly
-    load_scenario = None
+# Imported before the node exists: the node must subscribe soon after it appears.
+from formation_ctrl.scenario import load_scenario
 
 READY_TOPIC = '/recorder/ready'
 COUNTS_TOPIC = '/recorder/counts'
@@ -107,19 +104,12 @@ class _Subscribed:
 def scenario_summary(path: Path) -> tuple[str, list[int], str]:
     """``(name, robot ids, YAML text)`` of a scenario file.
 
-    Uses formation_ctrl.scenario.load_scenario (which validates the file) when that module
-    exists, else reads ``name`` and ``robots[*].id`` from the YAML directly.
+    The file is validated by formation_ctrl.scenario.load_scenario.
     """
     try:
         text = path.read_text()
     except OSError as exc:
         raise BagError(f'cannot read scenario file {path}: {exc}') from exc
-    if load_scenario is None:
-        data = yaml.safe_load(text)
-        if not isinstance(data, dict) or not isinstance(data.get('robots'), list):
-            raise BagError(f'scenario file {path} has no robots list') from None
-        ids = [int(robot['id']) for robot in data['robots']]
-        return str(data.get('name') or path.stem), ids, text
     scenario = load_scenario(path)
     return scenario.name, list(scenario.robot_ids), text
 
@@ -507,11 +497,14 @@ def main(args: list[str] | None = None) -> None:
         sys.exit(2)
     signal.signal(signal.SIGINT, node.stop_signal_callback)
     signal.signal(signal.SIGTERM, node.stop_signal_callback)
+    # Shut our own executor down before destroy_node (see controller_node.main).
+    executor = SingleThreadedExecutor()
     try:
-        rclpy.spin(node)
+        rclpy.spin(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown()
 
