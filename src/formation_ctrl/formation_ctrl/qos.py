@@ -5,11 +5,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 #: Stack topics: reliable, and transient local so that a late-matching subscriber (a recorder,
 #: a neighbour that discovered us a moment later) still receives the first messages. The
 #: history is deep because a reliable KEEP_LAST writer drops samples a slow reader (a
-#: recorder on a busy machine) has not acknowledged once the history is full: 1000 samples
-#: are 5 s of a 200 Hz topic.
+#: recorder, a test probe on a busy machine) has not acknowledged once the history is full:
+#: 20000 samples are 100 s of a 200 Hz topic (memory is allocated as samples arrive).
 STACK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=20000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
