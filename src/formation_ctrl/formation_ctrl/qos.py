@@ -14,29 +14,18 @@ STACK_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-#: /clock: reliable, transient local depth 1 (a late subscriber gets the current time);
-#: rclpy's time source (best effort, volatile) matches it.
-CLOCK_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-#: Real-time inputs where only the newest sample matters (a controller's odometry, the
-#: simulator's commands): a backlog would feed the loop stale data. Transient local, so a
-#: subscriber that matches just after the first sample still gets it.
+#: The newest sample only, reliable and transient local (a late subscriber still gets it).
+#: One profile, three uses, named for readability at the call sites:
 LATEST_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-
+#: /clock: a late subscriber gets the current time; rclpy's time source (best effort,
+#: volatile) matches it.
+CLOCK_QOS = LATEST_QOS
+#: Real-time inputs (a controller's odometry, Twist commands): a backlog would feed the loop
+#: stale data.
 #: One-shot state (a recorder's "ready"): the last message, kept for late subscribers.
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+LATCHED_QOS = LATEST_QOS
