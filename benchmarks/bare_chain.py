@@ -26,7 +26,7 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from formation_ctrl.qos import STACK_QOS
+from formation_ctrl.ros.qos import STACK_QOS
 from formation_msgs.msg import StepCommand, TrackingError
 
 
@@ -37,7 +37,7 @@ def path_graph(n: int) -> dict[int, list[int]]:
 
 def scenario_graph(path: str) -> dict[int, list[int]]:
     """Neighbours of a scenario's communication graph (links with non-zero gains)."""
-    from formation_ctrl.scenario import load_scenario
+    from formation_ctrl.core.scenario import load_scenario
 
     scenario = load_scenario(path)
     return {

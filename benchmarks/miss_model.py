@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_ctrl.control_law import control, mu, tracking_error
-from formation_ctrl.scenario import load_scenario, step_time
-from formation_ctrl.trajectory import desired_state
-from unicycle_sim.kinematics import arc_step
+from formation_ctrl.core.control_law import control, mu, tracking_error
+from formation_ctrl.core.kinematics import arc_step
+from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.core.timebase import step_time
+from formation_ctrl.core.trajectory import desired_state
 
 SCENARIO = Path(__file__).resolve().parents[1] / 'config' / 'paper_tracking_connected.yaml'
 SETTINGS = ((0.05, 0.5), (0.1, 0.5), (0.1, 0.7), (0.2, 0.7), (0.3, 0.8))

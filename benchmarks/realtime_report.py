@@ -27,8 +27,8 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from formation_ctrl.reference import simulate_sampled
-from formation_ctrl.scenario import load_scenario
+from formation_ctrl.core.reference import simulate_sampled
+from formation_ctrl.core.scenario import load_scenario
 from formation_msgs.msg import TrackingError
 
 ROOT = Path(__file__).resolve().parents[1]

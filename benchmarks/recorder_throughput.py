@@ -9,11 +9,11 @@ the publisher cannot sustain): starts a recorder process (scripts/record.sh, on 
 ROS_DOMAIN_ID, topics /robot1..T/tracking_error or /robot1..T/odom, the stack's QoS), waits
 for /recorder/ready and for one warm-up message per topic, publishes from this process at R
 messages/s spread over the T topics for
-S seconds with formation_ctrl.qos.STACK_QOS, waits until the recorder reports every message or
-2 s pass without progress, stops it with SIGINT, and counts the messages in the bag with
-formation_ctrl.bag_io. Reports per rate: the achieved publish rate, messages published and
-recorded, loss, and the recorder's CPU use (user+system time over the publishing window, in
-cores). The result is "zero loss up to R" for the highest such R.
+S seconds with formation_ctrl.ros.qos.STACK_QOS, waits until the recorder reports every
+message or 2 s pass without progress, stops it with SIGINT, and counts the messages in the bag
+with formation_ctrl.recording.bag_io. Reports per rate: the achieved publish rate, messages
+published and recorded, loss, and the recorder's CPU use (user+system time over the publishing
+window, in cores). The result is "zero loss up to R" for the highest such R.
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from formation_ctrl import bag_io
-from formation_ctrl.qos import STACK_QOS
+from formation_ctrl.recording import bag_io
+from formation_ctrl.ros.qos import STACK_QOS
 from formation_msgs.msg import TrackingError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from formation_ctrl.scenario import load_scenario
+from formation_ctrl.core.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ROOT / 'scripts'

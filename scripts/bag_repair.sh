@@ -14,4 +14,4 @@ for arg in "$@"; do
     -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
   esac
 done
-exec python -m formation_ctrl.bag_tool repair "$@"
+exec python -m formation_ctrl.cli.bag_cli repair "$@"

@@ -16,4 +16,4 @@ for arg in "$@"; do
     -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
   esac
 done
-exec python -m formation_ctrl.plot_cli "$@"
+exec python -m formation_ctrl.cli.plot_cli "$@"

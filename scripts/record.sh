@@ -27,6 +27,6 @@ for arg in "$@"; do
   esac
 done
 if $selected; then
-  exec python -m formation_ctrl.recorder_node "$@"
+  exec python -m formation_ctrl.recording.recorder_node "$@"
 fi
-exec python -m formation_ctrl.recorder_node --all "$@"
+exec python -m formation_ctrl.recording.recorder_node --all "$@"

@@ -3,4 +3,4 @@
 #   scripts/reference.sh SCENARIO [--mode continuous|sampled] [--period-ms X] [--duration S] [--out DIR]
 set -euo pipefail
 source "$(dirname "$0")/env.sh"
-exec python -m formation_ctrl.reference_cli "$@"
+exec python -m formation_ctrl.cli.reference_cli "$@"

@@ -20,4 +20,4 @@ for arg in "$@"; do
     -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
   esac
 done
-exec python -m formation_ctrl.replay_node "$@"
+exec python -m formation_ctrl.recording.replay_node "$@"

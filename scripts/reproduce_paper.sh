@@ -24,4 +24,4 @@ for arg in "$@"; do
     -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
   esac
 done
-exec python -m formation_ctrl.reproduce_paper "$@"
+exec python -m formation_ctrl.analysis.report "$@"

@@ -88,7 +88,7 @@ scenario=$(cd "$(dirname "$scenario")" && pwd)/$(basename "$scenario")
 name=$(basename "$scenario" .yaml)
 
 # Validate the scenario once, here, with the error naming the key; also get the robot ids.
-robots=$(python -m formation_ctrl.scenario_cli ids "$scenario") || exit 2
+robots=$(python -m formation_ctrl.cli.scenario_cli ids "$scenario") || exit 2
 
 if $record; then
   [[ -n $bag ]] || bag=$root/bags/$name-$(date +%Y%m%d-%H%M%S)

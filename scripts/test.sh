@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs the whole test suite: setup when needed, then ruff, mypy on the pure modules, pytest.
+# Runs the whole test suite: setup when needed, then ruff, mypy over the whole tree, pytest.
 # Exits non-zero on any failure. Extra arguments go to pytest (e.g. -k lockstep, -m 'not process').
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -15,8 +15,8 @@ echo '== ruff check'
 ruff check "${lint_paths[@]}" || status=1
 echo '== ruff format --check'
 ruff format --check "${lint_paths[@]}" || status=1
-echo '== mypy (pure modules)'
-mypy $(cat "$root/scripts/pure_modules.txt") || status=1
+echo '== mypy (the whole tree, see pyproject.toml)'
+mypy || status=1
 echo '== pytest'
 python -m pytest -p no:cacheprovider "$@" || status=1
 exit $status

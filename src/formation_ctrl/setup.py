@@ -18,11 +18,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'controller = formation_ctrl.controller_node:main',
-            'virtual_center = formation_ctrl.virtual_center_node:main',
-            'recorder = formation_ctrl.recorder_node:main',
-            'replayer = formation_ctrl.replay_node:main',
-            'perturb = formation_ctrl.perturb_client:main',
+            'controller = formation_ctrl.ros.controller_node:main',
+            'virtual_center = formation_ctrl.ros.virtual_center_node:main',
+            'recorder = formation_ctrl.recording.recorder_node:main',
+            'replayer = formation_ctrl.recording.replay_node:main',
+            'perturb = formation_ctrl.ros.perturb_client:main',
         ],
     },
 )

@@ -9,8 +9,8 @@ from typing import Any
 
 import yaml
 
-from formation_ctrl.reference import RunResult, simulate_continuous, simulate_sampled
-from formation_ctrl.scenario import Scenario, load_scenario, parse_scenario
+from formation_ctrl.core.reference import RunResult, simulate_continuous, simulate_sampled
+from formation_ctrl.core.scenario import Scenario, load_scenario, parse_scenario
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 

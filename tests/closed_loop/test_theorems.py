@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_ctrl.reference import (
+from formation_ctrl.core.reference import (
     max_coordination_error,
     max_tracking_error,
     simulate_continuous,
     simulate_sampled,
 )
-from formation_ctrl.scenario import parse_scenario
+from formation_ctrl.core.scenario import parse_scenario
 
 from .conftest import continuous, paper, paper_mapping, sampled, without_perturbations
 

@@ -198,7 +198,7 @@ class Probe:
         """Subscribe to `topic` (reliable) and return the list its messages are appended to.
 
         ``transient_local`` also receives what the publishers sent before the match (the
-        stack's topics are transient local, see formation_ctrl.qos).
+        stack's topics are transient local, see formation_ctrl.ros.qos).
         """
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 

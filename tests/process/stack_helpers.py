@@ -8,7 +8,7 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 
-from formation_ctrl.scenario import Scenario
+from formation_ctrl.core.scenario import Scenario
 from formation_msgs.msg import ControllerStatus, PerturbationEvent, StepCommand, TrackingError
 
 from .conftest import SCRIPTS, Probe, Stack

@@ -15,8 +15,8 @@ import sys
 import numpy as np
 import pytest
 
-from formation_ctrl.reference import simulate_sampled
-from formation_ctrl.scenario import load_scenario
+from formation_ctrl.core.reference import simulate_sampled
+from formation_ctrl.core.scenario import load_scenario
 
 from .conftest import CONFIG
 from .stack_helpers import StackRecorder, run_to_end, start_stack
@@ -107,11 +107,11 @@ def test_a_controller_that_disappears_stops_the_run_naming_it(stack, probe):
 def test_injected_link_delay_and_loss_give_exactly_the_impaired_closed_loop(stack, probe):
     """Independent expectation: the sampled-data loop with each neighbour error taken from
     LinkImpairment.source_step, computed here in one process with the pure law."""
-    from formation_ctrl.control_law import control, mu, tracking_error
-    from formation_ctrl.controller_core import LinkImpairment
-    from formation_ctrl.scenario import step_time
-    from formation_ctrl.trajectory import desired_state
-    from unicycle_sim.kinematics import arc_step
+    from formation_ctrl.core.control_law import control, mu, tracking_error
+    from formation_ctrl.core.controller_core import LinkImpairment
+    from formation_ctrl.core.kinematics import arc_step
+    from formation_ctrl.core.timebase import step_time
+    from formation_ctrl.core.trajectory import desired_state
 
     duration, delay, loss, seed = 2.0, 2, 0.3, 11
     recorder = run_lockstep(

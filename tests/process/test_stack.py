@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
 
-from formation_ctrl.reference import simulate_sampled
-from formation_ctrl.scenario import Perturbation, load_scenario
+from formation_ctrl.core.reference import simulate_sampled
+from formation_ctrl.core.scenario import Perturbation, load_scenario
 from formation_msgs.srv import Perturb
 
 from .conftest import CONFIG, ROOT, SCRIPTS

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from formation_ctrl.control_law import (
+from formation_ctrl.core.control_law import (
     ETA_SERIES_BELOW,
     Coupling,
     RobotGains,
@@ -22,10 +22,10 @@ from formation_ctrl.control_law import (
     tracking_error,
     wrap_angle,
 )
-from formation_ctrl.errors import FormationError
-from formation_ctrl.expressions import TimeFunction
-from formation_ctrl.trajectory import DesiredState, Offset, VirtualCentre, desired_state
-from unicycle_sim.kinematics import unicycle_rhs
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.expressions import TimeFunction
+from formation_ctrl.core.kinematics import unicycle_rhs
+from formation_ctrl.core.trajectory import DesiredState, Offset, VirtualCentre, desired_state
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from formation_ctrl.control_law import Coupling, control, lyapunov, mu, wrap_angle
-from formation_ctrl.controller_core import (
+from formation_ctrl.core.control_law import Coupling, control, lyapunov, mu, wrap_angle
+from formation_ctrl.core.controller_core import (
     Command,
     ControllerConfig,
     ErrorSample,
@@ -20,14 +20,14 @@ from formation_ctrl.controller_core import (
     RobotController,
     desired_from_reference,
     extrapolate_reference,
-    step_of,
     yaw_from_quaternion,
 )
-from formation_ctrl.errors import FormationError
-from formation_ctrl.expressions import TimeFunction
-from formation_ctrl.reference import _Law
-from formation_ctrl.scenario import Scenario, parse_scenario, step_time
-from formation_ctrl.trajectory import Offset, Reference, VirtualCentre
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.expressions import TimeFunction
+from formation_ctrl.core.reference import _Law
+from formation_ctrl.core.scenario import Scenario, parse_scenario
+from formation_ctrl.core.timebase import step_of, step_time
+from formation_ctrl.core.trajectory import Offset, Reference, VirtualCentre
 
 from .conftest import PAPER_CASES, paper_mapping
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from formation_ctrl.errors import ExpressionError, ScenarioError
-from formation_ctrl.expressions import TimeFunction
+from formation_ctrl.core.errors import ExpressionError, ScenarioError
+from formation_ctrl.core.expressions import TimeFunction
 
 SMOOTH = (
     '3*sin(0.13*t - pi/2) + 3.5',

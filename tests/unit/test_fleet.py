@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from formation_ctrl.core.kinematics import arc_step
 from unicycle_sim.errors import PerturbationError, SimError
 from unicycle_sim.fleet import Fleet, check_perturbation
-from unicycle_sim.kinematics import arc_step
 
 IDS = (1, 2, 3)
 POSES = np.array([[4.65, -2.24, -2.43], [-1.28, -3.73, 0.97], [0.43, 0.62, 0.52]])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from unicycle_sim.kinematics import SERIES_BELOW, arc_step, unicycle_rhs
+from formation_ctrl.core.kinematics import SERIES_BELOW, arc_step, unicycle_rhs
 
 
 def _integrate(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:

@@ -2,8 +2,8 @@
 
 import pytest
 
-from formation_ctrl.controller_core import LinkImpairment
-from formation_ctrl.errors import FormationError
+from formation_ctrl.core.controller_core import LinkImpairment
+from formation_ctrl.core.errors import FormationError
 
 
 def test_no_impairment_uses_the_current_step_and_loses_nothing():

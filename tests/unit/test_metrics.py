@@ -1,4 +1,4 @@
-"""formation_ctrl.metrics on runs whose answers are known in closed form."""
+"""formation_ctrl.analysis.metrics on runs whose answers are known in closed form."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from formation_ctrl.metrics import (
+from formation_ctrl.analysis.metrics import (
     compute_metrics,
     coordination_signal,
     metrics_markdown,
@@ -16,7 +16,7 @@ from formation_ctrl.metrics import (
     segments,
     tracking_norms,
 )
-from formation_ctrl.run_data import PerturbationMark, RunData
+from formation_ctrl.analysis.run_data import PerturbationMark, RunData
 
 DT = 0.01
 

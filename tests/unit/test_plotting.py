@@ -1,11 +1,11 @@
 """plot.sh / plot_cli on reference-simulator output, and on a bag holding the same run.
 
 The metrics are checked against values computed here directly from the RunResult arrays with
-plain numpy (not with formation_ctrl.metrics or reference.settling_time). Tolerances: times are
-sample times, so they must match exactly (to 1e-9 s); values come from the same float64 arrays,
-so they must agree to 1e-12 relative; through a bag every array survives exactly (float64 CDR)
-except the heading, which comes back from a quaternion (1e-12 rad), and V, which the bag holds
-as per-robot shares (1e-12 relative).
+plain numpy (not with formation_ctrl.analysis.metrics or reference.settling_time). Tolerances:
+times are sample times, so they must match exactly (to 1e-9 s); values come from the same
+float64 arrays, so they must agree to 1e-12 relative; through a bag every array survives
+exactly (float64 CDR) except the heading, which comes back from a quaternion (1e-12 rad), and
+V, which the bag holds as per-robot shares (1e-12 relative).
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_ctrl import bag_io
-from formation_ctrl.plot_cli import main as plot_main
-from formation_ctrl.plotting import FIGURES
-from formation_ctrl.reference import RunResult, simulate_sampled
-from formation_ctrl.run_data import from_bag, load_run
-from formation_ctrl.scenario import load_scenario
+from formation_ctrl.analysis.plotting import FIGURES
+from formation_ctrl.analysis.run_data import from_bag, load_run
+from formation_ctrl.cli.plot_cli import main as plot_main
+from formation_ctrl.core.reference import RunResult, simulate_sampled
+from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.recording import bag_io
 
 from .test_bag_io import clock, odometry, perturbation_event, status, tracking_error
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_ctrl import reference_cli
-from formation_ctrl.control_law import control, lyapunov, mu, tracking_error
-from formation_ctrl.reference import (
+from formation_ctrl.cli import reference_cli
+from formation_ctrl.core.control_law import control, lyapunov, mu, tracking_error
+from formation_ctrl.core.reference import (
     RunResult,
     max_coordination_error,
     max_tracking_error,
@@ -17,8 +17,9 @@ from formation_ctrl.reference import (
     simulate_continuous,
     simulate_sampled,
 )
-from formation_ctrl.scenario import load_scenario, parse_scenario, step_time
-from formation_ctrl.trajectory import desired_state
+from formation_ctrl.core.scenario import load_scenario, parse_scenario
+from formation_ctrl.core.timebase import step_time
+from formation_ctrl.core.trajectory import desired_state
 
 from .conftest import CONFIG, paper_mapping
 
@@ -198,5 +199,5 @@ def test_the_reference_script_sources_env_and_runs_the_cli() -> None:
     assert text[0] == '#!/usr/bin/env bash'
     assert 'set -euo pipefail' in text
     assert 'source "$(dirname "$0")/env.sh"' in text
-    assert text[-1] == 'exec python -m formation_ctrl.reference_cli "$@"'
+    assert text[-1] == 'exec python -m formation_ctrl.cli.reference_cli "$@"'
     assert script.stat().st_mode & 0o111

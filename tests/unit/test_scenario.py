@@ -11,17 +11,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from formation_ctrl.control_law import Coupling
-from formation_ctrl.errors import ExpressionError, ScenarioError
-from formation_ctrl.scenario import (
+from formation_ctrl.core.control_law import Coupling
+from formation_ctrl.core.errors import ExpressionError, ScenarioError
+from formation_ctrl.core.scenario import (
     MIN_DESIRED_SPEED,
     check_period,
     fastest_mode,
     load_scenario,
     max_stable_period,
     parse_scenario,
-    step_time,
 )
+from formation_ctrl.core.timebase import step_time
 
 from .conftest import CONFIG, PAPER_CASES, paper_mapping
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from formation_ctrl.expressions import TimeFunction
-from formation_ctrl.trajectory import (
+from formation_ctrl.core.expressions import TimeFunction
+from formation_ctrl.core.trajectory import (
     DesiredState,
     Offset,
     Reference,

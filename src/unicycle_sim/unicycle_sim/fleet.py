@@ -2,7 +2,7 @@
 
 Poses are ``(3, N)`` ``(x, y, theta)`` [m, m, rad; world frame, heading continuous], commands
 ``(2, N)`` ``(v, omega)`` [m/s, rad/s], columns in the order of ``robot_ids``. Each robot
-moves along the exact arc of its held command (:func:`unicycle_sim.kinematics.arc_step`); in
+moves along the exact arc of its held command (:func:`formation_ctrl.core.kinematics.arc_step`); in
 real-time mode every robot has its own state time, so a command that arrives between two
 simulator ticks takes effect at its arrival time.
 """
@@ -15,8 +15,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import PerturbationError
-from .kinematics import arc_step
+from formation_ctrl.core.kinematics import arc_step
+from unicycle_sim.errors import PerturbationError
 
 __all__ = ['Fleet', 'check_perturbation']
 

@@ -37,16 +37,15 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 
-from formation_ctrl.errors import ScenarioError
-from formation_ctrl.qos import CLOCK_QOS, LATCHED_QOS, LATEST_QOS, STACK_QOS
-from formation_ctrl.ros_convert import fill_odometry, time_msg
-from formation_ctrl.scenario import Scenario, load_scenario
+from formation_ctrl.core.errors import ScenarioError
+from formation_ctrl.core.scenario import Scenario, load_scenario
+from formation_ctrl.ros.convert import fill_odometry, time_msg
+from formation_ctrl.ros.qos import CLOCK_QOS, LATCHED_QOS, LATEST_QOS, STACK_QOS
 from formation_msgs.msg import PerturbationEvent, StepCommand
 from formation_msgs.srv import Perturb
-
-from .collisions import ProximityMonitor
-from .errors import PerturbationError
-from .fleet import Fleet, check_perturbation
+from unicycle_sim.collisions import ProximityMonitor
+from unicycle_sim.errors import PerturbationError
+from unicycle_sim.fleet import Fleet, check_perturbation
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2

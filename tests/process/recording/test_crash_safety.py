@@ -17,8 +17,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 
-from formation_ctrl import bag_io
-from formation_ctrl.bag_errors import BagError
+from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.errors import BagError
 
 from ..conftest import SCRIPTS
 from .conftest import ROBOTS, SCENARIO, start_synthetic

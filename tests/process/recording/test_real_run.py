@@ -17,11 +17,11 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from formation_ctrl import bag_io
-from formation_ctrl.plot_cli import main as plot_main
-from formation_ctrl.reference import simulate_sampled
-from formation_ctrl.run_data import from_bag, from_run_result
-from formation_ctrl.scenario import load_scenario
+from formation_ctrl.analysis.run_data import from_bag, from_run_result
+from formation_ctrl.cli.plot_cli import main as plot_main
+from formation_ctrl.core.reference import simulate_sampled
+from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.recording import bag_io
 
 from ..conftest import SCRIPTS
 from .conftest import ROBOTS, SCENARIO

@@ -1,9 +1,9 @@
 """The recorder writes every message of a run, and an independent reader decodes all of them.
 
 "Independent" = the mcap library's reader with mcap-ros2-support's decoder, and rosbags'
-rosbag2 reader: neither is the code path that wrote the bag (formation_ctrl.bag_io). The run is
-the synthetic stack peer (every stack topic, the stack's QoS, a known count); the recorder is
-started through scripts/record.sh.
+rosbag2 reader: neither is the code path that wrote the bag (formation_ctrl.recording.bag_io).
+The run is the synthetic stack peer (every stack topic, the stack's QoS, a known count); the
+recorder is started through scripts/record.sh.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 
-from formation_ctrl import bag_io
+from formation_ctrl.recording import bag_io
 
 from .conftest import ROBOTS, SCENARIO, start_synthetic, wait_for_file
 from .peers.synthetic_messages import step_messages

@@ -11,7 +11,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
-from formation_ctrl import bag_io
+from formation_ctrl.recording import bag_io
 
 from ..conftest import SCRIPTS
 from .conftest import ROBOTS, SCENARIO, start_synthetic, wait_for_file

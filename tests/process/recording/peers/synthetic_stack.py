@@ -3,7 +3,7 @@
 usage: synthetic_stack.py --robots 1,2,3 --rate HZ --steps K [--period-ms P] [--wall-stamps]
                           [--wait-subscribers N] [--manifest FILE] [--perturb-step S]
 
-Publishers use the stack's QoS (formation_ctrl.qos: STACK_QOS, /clock CLOCK_QOS). Before the
+Publishers use the stack's QoS (formation_ctrl.ros.qos: STACK_QOS, /clock CLOCK_QOS). Before the
 first message the peer waits until every publisher has matched at least N subscribers (like the
 simulator's start-up gate). It then publishes one step (synthetic_messages.step_messages) per
 1/HZ seconds of wall time; K = 0 publishes until stopped. After K steps it writes the manifest
@@ -23,7 +23,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from formation_ctrl.qos import CLOCK_QOS, STACK_QOS
+from formation_ctrl.ros.qos import CLOCK_QOS, STACK_QOS
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic_messages import step_messages, topics  # noqa: E402

@@ -11,7 +11,7 @@ policy and the control period. Each step it
    mu_i and the command (v_i, omega_i) (:meth:`RobotController.command`).
 
 The calls, and their order, are exactly those of the sampled-data reference simulator
-(:func:`formation_ctrl.reference.simulate_sampled`), so a lockstep run equals it to rounding.
+(:func:`formation_ctrl.core.reference.simulate_sampled`), so a lockstep run equals it to rounding.
 """
 
 from __future__ import annotations
@@ -25,10 +25,17 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .control_law import Coupling, RobotGains, control, mu, tracking_error, wrap_angle
-from .errors import FormationError
-from .scenario import Scenario
-from .trajectory import DesiredState, Offset, Reference, desired_state
+from formation_ctrl.core.control_law import (
+    Coupling,
+    RobotGains,
+    control,
+    mu,
+    tracking_error,
+    wrap_angle,
+)
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.scenario import Scenario
+from formation_ctrl.core.trajectory import DesiredState, Offset, Reference, desired_state
 
 __all__ = [
     'Command',
@@ -40,7 +47,6 @@ __all__ = [
     'RobotController',
     'desired_from_reference',
     'extrapolate_reference',
-    'step_of',
     'yaw_from_quaternion',
 ]
 
@@ -207,11 +213,6 @@ class HeadingUnwrapper:
 def yaw_from_quaternion(z: float, w: float) -> float:
     """Heading [rad, in (-pi, pi]] of a planar orientation quaternion (0, 0, z, w)."""
     return wrap_angle(2.0 * math.atan2(z, w))
-
-
-def step_of(t_ns: int, period_ns: int) -> int:
-    """The control step whose grid time t_k = k * period is the last at or before t_ns [ns]."""
-    return int(t_ns) // int(period_ns)
 
 
 def extrapolate_reference(ref: Reference, dt: float) -> Reference:

@@ -2,11 +2,11 @@
 
 Usage::
 
-    python -m formation_ctrl.bag_tool repair BAG [--no-backup] [--force]
-    python -m formation_ctrl.bag_tool info BAG [--json]
+    python -m formation_ctrl.cli.bag_cli repair BAG [--no-backup] [--force]
+    python -m formation_ctrl.cli.bag_cli info BAG [--json]
 
 ``repair`` makes a bag whose recorder was killed open again (see
-:func:`formation_ctrl.bag_io.repair_bag`) and prints what it recovered; exit status 0 on
+:func:`formation_ctrl.recording.bag_io.repair_bag`) and prints what it recovered; exit status 0 on
 success (also when the bag was already complete), 1 if the bag cannot be repaired.
 ``info`` prints the topics, types, counts, time range and custom data of a complete bag.
 """
@@ -18,8 +18,8 @@ import json
 import sys
 from collections.abc import Sequence
 
-from .bag_errors import BagError
-from .bag_io import open_bag, repair_bag
+from formation_ctrl.recording.bag_io import open_bag, repair_bag
+from formation_ctrl.recording.errors import BagError
 
 
 def _repair(args: argparse.Namespace) -> int:
@@ -66,7 +66,7 @@ def _info(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog='python -m formation_ctrl.bag_tool', description='Repair or describe a bag.'
+        prog='python -m formation_ctrl.cli.bag_cli', description='Repair or describe a bag.'
     )
     sub = parser.add_subparsers(dest='command', required=True)
     repair = sub.add_parser('repair', help='make a bag of a killed recorder open again')

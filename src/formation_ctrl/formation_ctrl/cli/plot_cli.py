@@ -2,30 +2,30 @@
 
 Usage::
 
-    python -m formation_ctrl.plot_cli RUN [--out DIR] [--scenario YAML] [--dpi N] [--no-figures]
+    python -m formation_ctrl.cli.plot_cli RUN [--out DIR] [--scenario YAML] [--dpi N]
+        [--no-figures]
 
 RUN is a bag (rosbag2 directory or MCAP file, from the recorder) or a reference-simulator run
 (``.npz`` written by ``RunResult.save``, e.g. by scripts/reference.sh). The scenario (graph,
 perturbations, desired paths) is the one stored in the bag, else ``--scenario``, else for an
 ``.npz`` ``config/<scenario_name>.yaml``. Writes into DIR (default ``<bag>/plots`` or
-``<npz stem>-plots`` next to the file) the PNG figures of :mod:`formation_ctrl.plotting`,
-``metrics.json`` (:func:`formation_ctrl.metrics.compute_metrics`) and ``metrics.md``; prints
-the paths. Progress of long bags goes to stderr. Exit status 1 with a message on a bad input.
+``<npz stem>-plots`` next to the file) the PNG figures of
+:mod:`formation_ctrl.analysis.plotting`, ``metrics.json``
+(:func:`formation_ctrl.analysis.metrics.compute_metrics`) and ``metrics.md``; prints the paths.
+Progress of long bags goes to stderr. Exit status 1 with a message on a bad input.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .errors import FormationError
-from .metrics import compute_metrics, metrics_markdown
-from .plotting import write_figures
-from .run_data import RunData, load_run, stderr_progress
+from formation_ctrl.analysis.plotting import write_report
+from formation_ctrl.analysis.run_data import load_run, stderr_progress
+from formation_ctrl.core.errors import FormationError
 
 
 def default_out(run_path: Path) -> Path:
@@ -33,16 +33,6 @@ def default_out(run_path: Path) -> Path:
     if run_path.is_dir():
         return run_path / 'plots'
     return run_path.with_name(f'{run_path.stem}-plots')
-
-
-def write_report(run: RunData, out: Path, figures: bool = True, dpi: int = 150) -> list[Path]:
-    """Figures (optional), metrics.json and metrics.md of ``run`` in ``out``; their paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    written = write_figures(run, out, dpi=dpi) if figures else []
-    metrics = compute_metrics(run)
-    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
-    (out / 'metrics.md').write_text(metrics_markdown(metrics))
-    return [*written, out / 'metrics.json', out / 'metrics.md']
 
 
 def main(argv: Sequence[str] | None = None) -> int:

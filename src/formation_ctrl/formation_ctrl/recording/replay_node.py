@@ -37,11 +37,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from formation_ctrl import bag_io
-from formation_ctrl.bag_errors import BagError
-from formation_ctrl.errors import FormationError
-from formation_ctrl.qos import CLOCK_QOS, STACK_QOS
-from formation_ctrl.recorder_node import import_message_type
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.errors import BagError
+from formation_ctrl.recording.recorder_node import import_message_type
+from formation_ctrl.ros.qos import CLOCK_QOS, STACK_QOS
 
 #: Longest sleep between checks for a stop request [s].
 _SLICE = 0.05

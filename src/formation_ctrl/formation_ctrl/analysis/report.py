@@ -2,7 +2,7 @@
 
 Usage (scripts/reproduce_paper.sh)::
 
-    python -m formation_ctrl.reproduce_paper [--reference] [--cases NAME ...] [--duration S]
+    python -m formation_ctrl.analysis.report [--reference] [--cases NAME ...] [--duration S]
         [--figures DIR] [--results FILE] [--work DIR] [--no-crosscheck] [--retries N]
         [--from-bags DIR]
 
@@ -10,7 +10,7 @@ For each case (config/paper_<case>.yaml: tracking_connected, tracking_disconnect
 coordination_connected, coordination_disconnected) it runs the distributed ROS 2 stack with
 ``scripts/run.sh CONFIG --lockstep --bag DIR`` (DIR under ``--work``, default
 ``bags/reproduce-<timestamp>/``), or with ``--reference`` the sampled-data reference simulator
-instead; writes the figures and metrics to ``docs/figures/<case>/`` (plot_cli.write_report);
+instead; writes the figures and metrics to ``docs/figures/<case>/`` (plotting.write_report);
 then writes ``docs/paper-results.md``: every claim of Section IV with the measured numbers that
 support or contradict it, and (unless ``--no-crosscheck`` or ``--reference``) a table comparing
 the ROS runs with the reference simulator sample by sample. ``--from-bags DIR`` rebuilds the
@@ -33,15 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from .bag_io import code_version, open_bag
-from .errors import FormationError
-from .metrics import compute_metrics, coordination_signal
-from .plot_cli import write_report
-from .reference import simulate_sampled
-from .run_data import RunData, from_bag, from_run_result, stderr_progress
-from .scenario import Scenario, load_scenario
+from formation_ctrl.analysis.metrics import compute_metrics, coordination_signal
+from formation_ctrl.analysis.plotting import write_report
+from formation_ctrl.analysis.run_data import RunData, from_bag, from_run_result, stderr_progress
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.paths import repository_root
+from formation_ctrl.core.reference import simulate_sampled
+from formation_ctrl.core.scenario import Scenario, load_scenario
+from formation_ctrl.recording.bag_io import code_version, open_bag
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = repository_root()
 CASES = (
     'tracking_connected',
     'tracking_disconnected',

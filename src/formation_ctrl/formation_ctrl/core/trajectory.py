@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .expressions import TimeFunction
+from formation_ctrl.core.expressions import TimeFunction
 
 __all__ = [
     'DesiredState',
@@ -188,7 +188,7 @@ def sample_desired(
 ) -> SampledDesired:
     """Vectorised :func:`desired_state` over ``times (K,)`` [s] (used by the validation).
 
-    Raises :class:`~formation_ctrl.errors.ExpressionError` if an expression is not finite.
+    Raises :class:`~formation_ctrl.core.errors.ExpressionError` if an expression is not finite.
     """
     x, y, th = (f.sample(times) for f in (centre.x, centre.y, centre.theta))
     lx, ly = (f.sample(times) for f in (offset.x, offset.y))

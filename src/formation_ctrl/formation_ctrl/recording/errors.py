@@ -1,6 +1,6 @@
 """Errors of the recording, replay and plotting tools (bags, run data, figures)."""
 
-from .errors import FormationError
+from formation_ctrl.core.errors import FormationError
 
 
 class BagError(FormationError):

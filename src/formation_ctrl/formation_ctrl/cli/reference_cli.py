@@ -2,10 +2,10 @@
 
 Usage::
 
-    python -m formation_ctrl.reference_cli SCENARIO [--mode continuous|sampled]
+    python -m formation_ctrl.cli.reference_cli SCENARIO [--mode continuous|sampled]
         [--period-ms X] [--duration S] [--out DIR] [--no-period-check]
 
-Writes ``DIR/<name>_<mode>[_<period>ms].npz`` (a :class:`~formation_ctrl.reference.RunResult`)
+Writes ``DIR/<name>_<mode>[_<period>ms].npz`` (a :class:`~formation_ctrl.core.reference.RunResult`)
 and a small ``.csv`` (10 Hz rows: t, V and per robot x, y, theta, e_x, e_y, theta_e, v, omega),
 prints progress of long runs to stderr and a summary to stdout: the fastest closed-loop mode,
 the max stable period and, per interval between perturbations, the time from which the errors
@@ -23,8 +23,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .errors import FormationError
-from .reference import (
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.reference import (
     RunResult,
     max_coordination_error,
     max_tracking_error,
@@ -32,7 +32,7 @@ from .reference import (
     simulate_continuous,
     simulate_sampled,
 )
-from .scenario import Scenario, fastest_mode, load_scenario, max_stable_period
+from formation_ctrl.core.scenario import Scenario, fastest_mode, load_scenario, max_stable_period
 
 #: Threshold of the settling report [m].
 SETTLED_BELOW = 0.01
@@ -42,7 +42,7 @@ CSV_RATE = 10.0
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog='python -m formation_ctrl.reference_cli',
+        prog='python -m formation_ctrl.cli.reference_cli',
         description='Reference simulation of the formation-control law (7)-(8).',
     )
     parser.add_argument('scenario', help='scenario YAML file')

@@ -13,10 +13,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 
+from formation_ctrl.core.controller_core import yaw_from_quaternion
+from formation_ctrl.core.trajectory import Reference
 from formation_msgs.msg import TrackingError, VirtualCenter
-
-from .controller_core import yaw_from_quaternion
-from .trajectory import Reference
 
 __all__ = [
     'odometry_pose',

@@ -3,7 +3,7 @@
 * :func:`simulate_continuous` integrates the closed loop with scipy's ``solve_ivp`` (DOP853,
   rtol 1e-10, atol 1e-12 by default); perturbations split the integration into pieces.
 * :func:`simulate_sampled` holds ``(v, omega)`` over each control period and moves every robot
-  exactly along the resulting arc (:func:`unicycle_sim.kinematics.arc_step`). Each robot's
+  exactly along the resulting arc (:func:`formation_ctrl.core.kinematics.arc_step`). Each robot's
   control is computed with exactly the calls a distributed controller node makes::
 
       ref = centre.reference(t_k)
@@ -28,13 +28,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from unicycle_sim.kinematics import arc_step, unicycle_rhs
-
-from .control_law import control, lyapunov, mu, tracking_error
-from .errors import FormationError
-from .scenario import Perturbation, Scenario, step_time
-from .scenario import check_period as _check_period
-from .trajectory import desired_state
+from formation_ctrl.core.control_law import control, lyapunov, mu, tracking_error
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.kinematics import arc_step, unicycle_rhs
+from formation_ctrl.core.scenario import Perturbation, Scenario
+from formation_ctrl.core.scenario import check_period as _check_period
+from formation_ctrl.core.timebase import step_time
+from formation_ctrl.core.trajectory import desired_state
 
 __all__ = [
     'DIVERGENCE_LIMIT',
@@ -188,8 +188,8 @@ def simulate_sampled(
     """Sampled-data run: zero-order hold of (v, omega) over each period, exact arcs.
 
     ``period_ns`` defaults to the scenario's control period, ``t_end`` [s] to its duration.
-    A period longer than :func:`~formation_ctrl.scenario.max_stable_period` is a
-    :class:`~formation_ctrl.errors.ScenarioError` unless ``check_period=False`` (the
+    A period longer than :func:`~formation_ctrl.core.scenario.max_stable_period` is a
+    :class:`~formation_ctrl.core.errors.ScenarioError` unless ``check_period=False`` (the
     documented override for experiments that want to see the divergence). ``progress`` is
     called with the current time [s] about once per simulated second.
     """

@@ -19,13 +19,12 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.core.timebase import step_of
+from formation_ctrl.ros.convert import reference_to_msg, stamp_ns
+from formation_ctrl.ros.qos import CLOCK_QOS, STACK_QOS
 from formation_msgs.msg import VirtualCenter
-
-from .controller_core import step_of
-from .errors import FormationError
-from .qos import CLOCK_QOS, STACK_QOS
-from .ros_convert import reference_to_msg, stamp_ns
-from .scenario import load_scenario
 
 
 class VirtualCenterNode(Node):

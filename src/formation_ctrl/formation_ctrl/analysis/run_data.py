@@ -28,12 +28,14 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from . import bag_io
-from .bag_errors import BagError
-from .control_law import lyapunov
-from .errors import FormationError
-from .reference import RunResult
-from .scenario import Scenario, load_scenario, parse_scenario, step_time
+from formation_ctrl.core.control_law import lyapunov
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.paths import repository_root
+from formation_ctrl.core.reference import RunResult
+from formation_ctrl.core.scenario import Scenario, load_scenario, parse_scenario
+from formation_ctrl.core.timebase import step_time
+from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.errors import BagError
 
 __all__ = [
     'PerturbationMark',
@@ -329,7 +331,7 @@ def load_run(
     if path.suffix == '.npz':
         result = RunResult.load(path)
         if scenario is None and result.scenario_name:
-            guess = Path(__file__).resolve().parents[3] / 'config' / f'{result.scenario_name}.yaml'
+            guess = repository_root() / 'config' / f'{result.scenario_name}.yaml'
             if guess.is_file():
                 scenario = load_scenario(guess, check_period=False)
         return from_run_result(result, scenario, str(path))

@@ -1,14 +1,14 @@
 """Metrics of one run: convergence times, final errors, peak inputs, effect of perturbations.
 
-Everything here is a pure function of a :class:`~formation_ctrl.run_data.RunData` (arrays of a
-bag or of a reference run; shapes and units in run_data). Definitions:
+Everything here is a pure function of a :class:`~formation_ctrl.analysis.run_data.RunData`
+(arrays of a bag or of a reference run; shapes and units in run_data). Definitions:
 
 * tracking error signal: max_i |e_i(t)| [m]; coordination error signal: max |sigma_ij(t)| =
   max |e_i - e_j| over all pairs [m] (and, when the graph is disconnected, over the pairs inside
   each connected component, Remark 3.3); heading: max_i |theta_i^e(t)| [rad].
 * time to a threshold (1 cm, 1 mm): the first sample time from which the signal stays below the
   threshold until the end of the window (None = not reached by then;
-  :func:`formation_ctrl.reference.settling_time`). Windows: the whole run, and the segments
+  :func:`formation_ctrl.core.reference.settling_time`). Windows: the whole run, and the segments
   between perturbations (``[t_0, t_p1)``, ``[t_p1, t_p2)``, ..., ``[t_pn, end]``).
 * per perturbation at t_p (the first sample that holds the displaced state): for each robot
   |e_i| at the last sample before t_p, its peak in the segment after t_p and when, and the
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .reference import settling_time
-from .run_data import RunData
+from formation_ctrl.analysis.run_data import RunData
+from formation_ctrl.core.reference import settling_time
 
 __all__ = [
     'HEADING_THRESHOLDS',

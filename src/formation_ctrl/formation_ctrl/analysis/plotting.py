@@ -10,7 +10,7 @@
 * ``inputs.png``: v_i(t) and omega_i(t) (symmetric log scale: the first instants reach
   hundreds of m/s with the paper's gains).
 
-All functions take a :class:`~formation_ctrl.run_data.RunData` and return a matplotlib
+All functions take a :class:`~formation_ctrl.analysis.run_data.RunData` and return a matplotlib
 ``Figure`` (no pyplot state), or write PNG files.
 """
 
@@ -22,12 +22,14 @@ import matplotlib
 
 matplotlib.use('Agg')
 
+import json  # noqa: E402
+
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from .metrics import pair_norms  # noqa: E402
-from .run_data import RunData  # noqa: E402
+from formation_ctrl.analysis.metrics import compute_metrics, metrics_markdown, pair_norms  # noqa: E402
+from formation_ctrl.analysis.run_data import RunData  # noqa: E402
 
 __all__ = [
     'FIGURES',
@@ -216,3 +218,13 @@ def write_figures(run: RunData, out_dir: Path, dpi: int = 150) -> list[Path]:
         fig.savefig(path, dpi=dpi)
         written.append(path)
     return written
+
+
+def write_report(run: RunData, out: Path, figures: bool = True, dpi: int = 150) -> list[Path]:
+    """Figures (optional), metrics.json and metrics.md of ``run`` in ``out``; their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = write_figures(run, out, dpi=dpi) if figures else []
+    metrics = compute_metrics(run)
+    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
+    (out / 'metrics.md').write_text(metrics_markdown(metrics))
+    return [*written, out / 'metrics.json', out / 'metrics.md']

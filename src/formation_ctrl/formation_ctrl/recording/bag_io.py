@@ -50,7 +50,9 @@ from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typest
 from rosbags.typesys.base import Nodetype
 from rosbags.typesys.store import Typestore
 
-from .bag_errors import BagError
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.paths import repository_root
+from formation_ctrl.recording.errors import BagError
 
 __all__ = [
     'CLOCK_QOS_SPEC',
@@ -74,7 +76,6 @@ __all__ = [
     'stack_topics',
     'stack_type',
     'stamp_ns',
-    'workspace_root',
 ]
 
 #: Types of the topics every run of the stack has (see docs/design.md).
@@ -148,7 +149,7 @@ class QosSpec:
         }
 
 
-#: formation_ctrl.qos.STACK_QOS and CLOCK_QOS, as recorded.
+#: formation_ctrl.ros.qos.STACK_QOS and CLOCK_QOS, as recorded.
 STACK_QOS_SPEC = QosSpec('reliable', 'transient_local', 'keep_last', 100)
 CLOCK_QOS_SPEC = QosSpec('reliable', 'volatile', 'keep_last', 10)
 
@@ -218,12 +219,6 @@ def code_version(root: Path) -> str:
     return done.stdout.strip() if done.returncode == 0 and done.stdout.strip() else 'unknown'
 
 
-def workspace_root() -> Path:
-    """FORMATION_ROOT (set by scripts/env.sh), else the source tree this module is in."""
-    env = os.environ.get('FORMATION_ROOT')
-    return Path(env) if env else Path(__file__).resolve().parents[3]
-
-
 # --- Message types ---------------------------------------------------------------------------
 
 
@@ -259,7 +254,10 @@ def _default_msg_roots() -> list[Path]:
         for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
         if prefix
     ]
-    roots.append(Path(__file__).resolve().parents[2])
+    try:
+        roots.append(repository_root() / 'src')
+    except FormationError:
+        pass  # an installed package without its source tree: the share/ directories suffice
     return roots
 
 

@@ -25,8 +25,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import FormationError
-from .trajectory import DesiredState, VectorLike
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.trajectory import DesiredState, VectorLike
 
 __all__ = [
     'ETA_SERIES_BELOW',

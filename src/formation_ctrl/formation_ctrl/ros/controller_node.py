@@ -7,7 +7,7 @@ neighbour j. Per odometry message (step k) it publishes its tracking error for s
 the errors of its neighbours for step k are in, it publishes its command (StepCommand on
 /robot{i}/step_cmd, which the simulator uses, and in real time also Twist on
 /robot{i}/cmd_vel for anything that listens to velocity commands) and a
-ControllerStatus. The maths is :mod:`formation_ctrl.controller_core`; this file only converts.
+ControllerStatus. The maths is :mod:`formation_ctrl.core.controller_core`; this file only converts.
 
 Neighbour data (docs/nodes.md): in lockstep the controller waits for every neighbour's error
 of step k (the simulator names whoever is silent). In real time it computes at once with the
@@ -31,22 +31,27 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
-
-from .controller_core import (
+from formation_ctrl.core.controller_core import (
     Command,
     ControllerConfig,
     ErrorSample,
     Limits,
     LinkImpairment,
     RobotController,
-    step_of,
 )
-from .errors import FormationError
-from .qos import LATEST_QOS, STACK_QOS
-from .ros_convert import odometry_pose, reference_from_msg, stamp_ns, time_msg, tracking_error_msg
-from .scenario import load_scenario
-from .trajectory import Reference
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.core.timebase import step_of
+from formation_ctrl.core.trajectory import Reference
+from formation_ctrl.ros.convert import (
+    odometry_pose,
+    reference_from_msg,
+    stamp_ns,
+    time_msg,
+    tracking_error_msg,
+)
+from formation_ctrl.ros.qos import LATEST_QOS, STACK_QOS
+from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
 
 #: How many steps of references and neighbour errors are kept.
 BUFFER_STEPS = 64

@@ -1,7 +1,7 @@
 """Small scenario queries for the shell scripts.
 
-usage: python -m formation_ctrl.scenario_cli ids FILE      robot ids, space separated
-       python -m formation_ctrl.scenario_cli check FILE    validate; print a one-line summary
+usage: python -m formation_ctrl.cli.scenario_cli ids FILE      robot ids, space separated
+       python -m formation_ctrl.cli.scenario_cli check FILE    validate; print a one-line summary
 Exits 2 with the validation error (naming the key) if the scenario is invalid.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import sys
 
-from .errors import ScenarioError
-from .scenario import load_scenario
+from formation_ctrl.core.errors import ScenarioError
+from formation_ctrl.core.scenario import load_scenario
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,8 +5,8 @@ with ``scenario``, to every topic of the stack for the scenario's robots (/clock
 /virtual_center, /perturbations, /robot{i}/{odom,cmd_vel,step_cmd,tracking_error,status}); with
 ``all_topics`` it also picks up topics that appear in the graph later. Each message goes to
 ``bags/<scenario>-<YYYYmmdd-HHMMSS>/`` (or ``output``) through
-:class:`formation_ctrl.bag_io.BagWriter`, which is flushed every ``flush_period`` seconds, so a
-SIGKILL loses at most that much (scripts/bag_repair.sh then rebuilds the index; see
+:class:`formation_ctrl.recording.bag_io.BagWriter`, which is flushed every ``flush_period``
+seconds, so a SIGKILL loses at most that much (scripts/bag_repair.sh then rebuilds the index; see
 docs/recording.md).
 
 Once every requested topic has its subscription, the node publishes the bag path on
@@ -55,13 +55,14 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import String
 
-from formation_ctrl import bag_io
-from formation_ctrl.bag_errors import BagError
-from formation_ctrl.bag_io import code_version, workspace_root
-from formation_ctrl.errors import FormationError
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.paths import repository_root
 
 # Imported before the node exists: the node must subscribe soon after it appears.
-from formation_ctrl.scenario import load_scenario
+from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.bag_io import code_version
+from formation_ctrl.recording.errors import BagError
 
 READY_TOPIC = '/recorder/ready'
 COUNTS_TOPIC = '/recorder/counts'
@@ -104,7 +105,7 @@ class _Subscribed:
 def scenario_summary(path: Path) -> tuple[str, list[int], str]:
     """``(name, robot ids, YAML text)`` of a scenario file.
 
-    The file is validated by formation_ctrl.scenario.load_scenario.
+    The file is validated by formation_ctrl.core.scenario.load_scenario.
     """
     try:
         text = path.read_text()
@@ -226,7 +227,7 @@ class Recorder(Node):
     def _requested_stack_topics(self) -> dict[str, str]:
         """Stack topics of the scenario's robots; fills ``_custom_data`` and the bag name."""
         scenario = self._text('scenario')
-        root = workspace_root()
+        root = repository_root()
         self._scenario_path: Path | None = None
         self._name = self._text('name') or 'recording'
         self._custom_data = {
@@ -254,7 +255,7 @@ class Recorder(Node):
         output = self._text('output')
         if output:
             return Path(output).resolve()
-        root = Path(self._text('bags_root') or workspace_root() / 'bags')
+        root = Path(self._text('bags_root') or repository_root() / 'bags')
         stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
         path = root / f'{self._name}-{stamp}'
         suffix = 2

@@ -9,7 +9,7 @@ a plain number). The text is parsed with :mod:`ast` and checked against a whitel
   ``sin cos tan exp log sqrt sinh cosh tanh asin acos atan``.
 
 Anything else (other names, attribute access, other calls, keywords, lambdas, comprehensions,
-strings, subscripts, comparisons, ...) is an :class:`~formation_ctrl.errors.ExpressionError`.
+strings, subscripts, comparisons, ...) is an :class:`~formation_ctrl.core.errors.ExpressionError`.
 The accepted tree is converted node by node to a sympy expression (no ``eval`` of user text),
 differentiated exactly and lambdified to :mod:`math` (scalar evaluation, used per control step)
 and to numpy (vectorised sampling, used by the scenario validation).
@@ -27,7 +27,7 @@ import numpy as np
 import sympy
 from numpy.typing import NDArray
 
-from .errors import ExpressionError
+from formation_ctrl.core.errors import ExpressionError
 
 __all__ = ['FUNCTIONS', 'TimeFunction', 'is_real_number']
 

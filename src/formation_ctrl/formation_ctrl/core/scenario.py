@@ -1,7 +1,7 @@
 """Scenario files (YAML, ``format_version: 1``): loading, validation and the sampled-data bound.
 
 A scenario is validated once, when it is loaded; every problem is a
-:class:`~formation_ctrl.errors.ScenarioError` whose message names the file, the key path (for
+:class:`~formation_ctrl.core.errors.ScenarioError` whose message names the file, the key path (for
 example ``robots[1].gains.c_theta``) and the offending value. Checked:
 
 * structure: ``format_version`` (must be 1), unknown or missing keys, types;
@@ -9,7 +9,7 @@ example ``robots[1].gains.c_theta``) and the offending value. Checked:
 * robots: unique integer ids >= 1; edges: known robots, no self-loops, symmetric gains (a pair
   listed twice, e.g. [1, 2] and [2, 1], must carry the same gains; an identical repetition is
   merged); perturbations: known robots, times in [0, duration];
-* expressions: whitelist only (see :mod:`formation_ctrl.expressions`), finite values and
+* expressions: whitelist only (see :mod:`formation_ctrl.core.expressions`), finite values and
   derivatives on a grid of [0, duration] with step :data:`VALIDATION_STEP`;
 * desired trajectories on that grid: desired speed v^d >= :data:`MIN_DESIRED_SPEED` (the
   theorems need v^d bounded away from zero) and the heading-branch condition: the desired
@@ -32,11 +32,18 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from .control_law import Coupling, RobotGains, error_jacobian
-from .errors import ExpressionError, FormationError, ScenarioError
-from .expressions import TimeFunction, is_real_number
-from .trajectory import DesiredState, Offset, SampledDesired, VirtualCentre, desired_state
-from .trajectory import sample_desired as _sample_desired
+from formation_ctrl.core.control_law import Coupling, RobotGains, error_jacobian
+from formation_ctrl.core.errors import ExpressionError, FormationError, ScenarioError
+from formation_ctrl.core.expressions import TimeFunction, is_real_number
+from formation_ctrl.core.timebase import step_time
+from formation_ctrl.core.trajectory import (
+    DesiredState,
+    Offset,
+    SampledDesired,
+    VirtualCentre,
+    desired_state,
+)
+from formation_ctrl.core.trajectory import sample_desired as _sample_desired
 
 __all__ = [
     'FORMAT_VERSION',
@@ -52,7 +59,6 @@ __all__ = [
     'load_scenario',
     'max_stable_period',
     'parse_scenario',
-    'step_time',
 ]
 
 FORMAT_VERSION = 1
@@ -76,11 +82,6 @@ _TOP_KEYS = (
     'perturbations',
 )
 _HEADING_POLICIES = ('unwrapped', 'wrapped')
-
-
-def step_time(k: int, period_ns: int) -> float:
-    """Time of control step k [s]: ``(k * period_ns) * 1e-9`` (integer ns, then one rounding)."""
-    return (k * period_ns) * 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -543,9 +544,9 @@ def fastest_mode(scenario: Scenario) -> float:
     """Fastest closed-loop mode rho [1/s]: the largest |eigenvalue| of the error Jacobian.
 
     The closed-loop error dynamics (4), (7), (8) are linearised about zero error along the
-    desired trajectory (:func:`~formation_ctrl.control_law.error_jacobian`: desired headings at
-    each time, each robot's worst-case (largest) v^d over the run) on the validation grid of
-    [0, duration]; rho is the largest |eigenvalue| over the grid.
+    desired trajectory (:func:`~formation_ctrl.core.control_law.error_jacobian`: desired
+    headings at each time, each robot's worst-case (largest) v^d over the run) on the validation
+    grid of [0, duration]; rho is the largest |eigenvalue| over the grid.
     """
     return _bounds(_spectra(scenario, _check_trajectories(scenario)))[0]
 

@@ -1,0 +1,1 @@
+"""Run data from bags or reference runs, metrics, plots, the paper report."""

@@ -1,0 +1,1 @@
+"""The pure core: maths, scenarios, the reference simulator. No rclpy, no messages."""

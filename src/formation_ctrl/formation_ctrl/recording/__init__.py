@@ -1,0 +1,1 @@
+"""Recordings: bag writer, reader, repair, recorder and replayer nodes."""

@@ -1,0 +1,1 @@
+"""ROS 2 side: QoS, topic table, message conversion, node runner, nodes."""
