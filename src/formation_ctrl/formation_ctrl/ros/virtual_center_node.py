@@ -10,56 +10,60 @@ odometry of step k arrives (in lockstep this keeps the reference off the critica
 from __future__ import annotations
 
 import math
-import sys
+from dataclasses import dataclass
 
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.core.timebase import step_of
-from formation_ctrl.ros.convert import reference_to_msg, stamp_ns
-from formation_ctrl.ros.qos import CLOCK_QOS, STACK_QOS
 from formation_msgs.msg import VirtualCenter
 
+from . import interfaces as ifc
+from .convert import reference_to_msg, stamp_ns
+from .params import Param, load_parameters
+from .qos import CLOCK_QOS, profile
+from .runner import StackNode, main_for
 
-class VirtualCenterNode(Node):
+
+@dataclass(frozen=True)
+class VirtualCenterParams:
+    """The node's parameters (see :data:`PARAMETERS`)."""
+
+    scenario: str
+    lead_time: float
+
+
+def _nonempty(value: str) -> str | None:
+    return None if value else 'is empty: give the scenario file (-p scenario:=FILE)'
+
+
+PARAMETERS = (
+    Param('scenario', '', 'scenario YAML file', check=_nonempty),
+    Param(
+        'lead_time',
+        0.1,
+        'publish references this far [s] ahead of /clock; must exceed the simulator clock_period',
+        low=1e-6,
+        high=3600.0,
+    ),
+)
+
+
+class VirtualCenterNode(StackNode):
     """Publishes the reference of every control step a little ahead of /clock."""
 
     def __init__(self) -> None:
         super().__init__('virtual_center')
-        p = ParameterType
-        self.declare_parameter(
-            'scenario',
-            '',
-            ParameterDescriptor(description='scenario YAML file', type=p.PARAMETER_STRING),
-        )
-        self.declare_parameter(
-            'lead_time',
-            0.1,
-            ParameterDescriptor(
-                description='publish references this far [s] ahead of /clock; must exceed the '
-                'simulator clock_period',
-                type=p.PARAMETER_DOUBLE,
-            ),
-        )
-        path = self.get_parameter('scenario').value
-        if not path:
-            raise FormationError('parameter scenario: no scenario file given (-p scenario:=FILE)')
-        lead_time = float(self.get_parameter('lead_time').value)
-        scenario = load_scenario(path)
-        if not (lead_time > 0 and math.isfinite(lead_time)):
-            raise FormationError(f'parameter lead_time: must be > 0 [s], got {lead_time!r}')
-        self.lead = math.ceil(lead_time * 1e9 / scenario.period_ns)
+        self.params = load_parameters(self, PARAMETERS, VirtualCenterParams)
+        scenario = load_scenario(self.params.scenario)
+        self.lead = math.ceil(self.params.lead_time * 1e9 / scenario.period_ns)
         self.centre = scenario.virtual_centre
         self.period_ns = scenario.period_ns
         self.next_step = 0
-        self.publisher = self.create_publisher(VirtualCenter, '/virtual_center', STACK_QOS)
-        self.create_subscription(Clock, '/clock', self.clock_callback, CLOCK_QOS)
+        self.publisher = self.create_publisher(
+            VirtualCenter, ifc.VIRTUAL_CENTER.name, profile(ifc.VIRTUAL_CENTER)
+        )
+        self.create_subscription(Clock, ifc.CLOCK.name, self.clock_callback, CLOCK_QOS)
         # Runs start at t = 0: the first window goes out at once, before any /clock.
         self._publish_up_to(self.lead)
         self.get_logger().info(
@@ -77,27 +81,7 @@ class VirtualCenterNode(Node):
             self.next_step += 1
 
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    try:
-        node = VirtualCenterNode()
-    except (FormationError, ParameterException) as err:
-        print(f'virtual_center: {err}', file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    # An executor of our own, shut down before destroy_node: a spin interrupted by a signal
-    # can leave the node's handles held by the executor's suspended wait, and destroy_node
-    # would then spin forever waiting for them.
-    executor = SingleThreadedExecutor()
-    try:
-        rclpy.spin(node, executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+main = main_for(VirtualCenterNode, 'virtual_center')
 
 if __name__ == '__main__':
     main()

@@ -1,0 +1,249 @@
+"""The stack's interface table: every topic and service, its type and its QoS (no rclpy).
+
+One source of truth for the nodes (which create their publishers and subscriptions from it),
+the recorder and the replayer (which record and replay exactly these topics), the tests and
+the docs. Names follow ROS conventions:
+
+* robot topics (:data:`ROBOT_TOPICS`) are **relative** names resolved in the robot's namespace
+  ``robot{i}`` (a controller runs in ``/robot{i}`` and publishes ``tracking_error``, which
+  resolves to ``/robot{i}/tracking_error``; the simulator, in the stack namespace, publishes
+  ``robot{i}/odom``);
+* stack topics (:data:`STACK_TOPICS`) are relative names resolved in the stack namespace (``/``
+  by default, so ``virtual_center`` is ``/virtual_center``); ``/clock`` is absolute, as ROS
+  time sources expect.
+
+QoS is described here as data (:class:`QosSpec`, rosbag2's spelling) so that the recording
+code, which must not import rclpy, states the same profiles the nodes use;
+:mod:`formation_ctrl.ros.qos` turns them into rclpy profiles.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+__all__ = [
+    'CLOCK',
+    'CMD_VEL',
+    'LATEST',
+    'ODOM',
+    'PERTURB',
+    'PERTURBATIONS',
+    'ROBOT_TOPICS',
+    'STACK',
+    'STACK_TOPICS',
+    'STATUS',
+    'STEP_CMD',
+    'TRACKING_ERROR',
+    'VIRTUAL_CENTER',
+    'QosSpec',
+    'Service',
+    'Topic',
+    'parse_robot_topic',
+    'robot_namespace',
+    'robot_topic',
+    'stack_namespace_of',
+    'stack_topic',
+    'stack_topic_table',
+    'topic_of',
+]
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as data (rosbag2 v9 spelling: lower case, underscores)."""
+
+    reliability: str = 'reliable'
+    durability: str = 'volatile'
+    history: str = 'keep_last'
+    depth: int = 10
+
+
+#: Stack topics: reliable, and transient local so that a late-matching subscriber (a recorder,
+#: a neighbour that discovered us a moment later) still receives the first messages. The
+#: history is deep because a reliable KEEP_LAST writer drops samples a slow reader (a
+#: recorder, a test probe on a busy machine) has not acknowledged once the history is full:
+#: 20000 samples are 100 s of a 200 Hz topic (memory is allocated as samples arrive).
+STACK = QosSpec('reliable', 'transient_local', 'keep_last', 20000)
+#: The newest sample only, reliable and transient local (a late subscriber still gets it):
+#: /clock (rclpy's time source, best effort and volatile, matches it), real-time inputs (a
+#: backlog would feed the loop stale data) and one-shot state (a recorder's "ready").
+LATEST = QosSpec('reliable', 'transient_local', 'keep_last', 1)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the stack.
+
+    ``name`` is relative (to the robot namespace if ``per_robot``, else to the stack namespace)
+    or absolute (``/clock``); ``type_name`` as ``pkg/msg/Name``; ``qos`` what publishers
+    offer; ``publisher`` the node that publishes it; ``description`` one line for the docs.
+    """
+
+    name: str
+    type_name: str
+    qos: QosSpec
+    per_robot: bool
+    publisher: str
+    description: str
+
+
+@dataclass(frozen=True)
+class Service:
+    """One service of the stack (``name`` relative to the stack namespace)."""
+
+    name: str
+    type_name: str
+    server: str
+    description: str
+
+
+ODOM = Topic(
+    'odom',
+    'nav_msgs/msg/Odometry',
+    STACK,
+    True,
+    'unicycle_sim',
+    'pose [m, rad; world] and body twist of the held command, every step (stamp = t_k)',
+)
+TRACKING_ERROR = Topic(
+    'tracking_error',
+    'formation_msgs/msg/TrackingError',
+    STACK,
+    True,
+    'controller',
+    'e_i = p_i^d - p_i [m; world] and theta_i^e [rad] of step k, for the neighbours',
+)
+STEP_CMD = Topic(
+    'step_cmd',
+    'formation_msgs/msg/StepCommand',
+    STACK,
+    True,
+    'controller',
+    '(v, omega) computed for step k (the simulator uses it)',
+)
+CMD_VEL = Topic(
+    'cmd_vel',
+    'geometry_msgs/msg/Twist',
+    STACK,
+    True,
+    'controller',
+    'the same command as Twist, real time only, for external drivers',
+)
+STATUS = Topic(
+    'status',
+    'formation_msgs/msg/ControllerStatus',
+    STACK,
+    True,
+    'controller',
+    'v, omega, desired values, mu_i, share of V, missing neighbours, saturation (decimated)',
+)
+VIRTUAL_CENTER = Topic(
+    'virtual_center',
+    'formation_msgs/msg/VirtualCenter',
+    STACK,
+    False,
+    'virtual_center',
+    'the virtual-centre state with derivatives of every control step, ahead of /clock',
+)
+PERTURBATIONS = Topic(
+    'perturbations',
+    'formation_msgs/msg/PerturbationEvent',
+    STACK,
+    False,
+    'unicycle_sim',
+    'every displacement applied (scheduled or by service) and the pose it took effect on',
+)
+CLOCK = Topic(
+    '/clock',
+    'rosgraph_msgs/msg/Clock',
+    LATEST,
+    False,
+    'unicycle_sim',
+    'simulation time (decimated); every other node runs with use_sim_time',
+)
+PERTURB = Service(
+    'perturb',
+    'formation_msgs/srv/Perturb',
+    'unicycle_sim',
+    'displace one robot at the next step; replies with the pose, success and a message',
+)
+
+#: Per-robot topics, in the order the docs list them.
+ROBOT_TOPICS: tuple[Topic, ...] = (ODOM, TRACKING_ERROR, STEP_CMD, CMD_VEL, STATUS)
+#: Topics of the stack as a whole.
+STACK_TOPICS: tuple[Topic, ...] = (CLOCK, VIRTUAL_CENTER, PERTURBATIONS)
+
+_ROBOT_NAME = re.compile(r'^robot(\d+)/(\w+)$')
+
+
+def robot_namespace(robot_id: int) -> str:
+    """The namespace of robot ``robot_id``'s nodes and topics, relative: ``robot{i}``."""
+    return f'robot{int(robot_id)}'
+
+
+def _join(namespace: str, name: str) -> str:
+    if name.startswith('/'):
+        return name
+    namespace = namespace.rstrip('/')
+    return f'{namespace}/{name}' if namespace else f'/{name}'
+
+
+def stack_topic(topic: Topic, stack_ns: str = '/') -> str:
+    """The absolute name of a stack topic in a stack namespace."""
+    if topic.per_robot:
+        raise ValueError(f'{topic.name} is a robot topic: use robot_topic')
+    return _join(stack_ns, topic.name)
+
+
+def robot_topic(topic: Topic, robot_id: int, stack_ns: str = '/') -> str:
+    """The absolute name of robot ``robot_id``'s topic in a stack namespace."""
+    if not topic.per_robot:
+        raise ValueError(f'{topic.name} is not a robot topic: use stack_topic')
+    return _join(_join(stack_ns, robot_namespace(robot_id)), topic.name)
+
+
+def stack_namespace_of(robot_node_namespace: str) -> str:
+    """The stack namespace of a node running in a robot namespace (``/a/robot3`` -> ``/a``).
+
+    A controller runs in ``<stack>/robot{i}``; its neighbours' topics and the stack topics are
+    found relative to ``<stack>``, so pushing the whole stack into a namespace moves them all.
+    """
+    ns = robot_node_namespace.rstrip('/')
+    head, _, last = ns.rpartition('/')
+    if not re.fullmatch(r'robot\d+', last):
+        raise ValueError(f'{robot_node_namespace!r} is not a robot namespace (.../robot<i>)')
+    return head or '/'
+
+
+def stack_topic_table(robot_ids: Iterable[int], stack_ns: str = '/') -> dict[str, Topic]:
+    """Absolute topic name -> :class:`Topic` of every topic of a stack with these robots."""
+    table = {stack_topic(t, stack_ns): t for t in STACK_TOPICS}
+    for i in robot_ids:
+        for t in ROBOT_TOPICS:
+            table[robot_topic(t, i, stack_ns)] = t
+    return table
+
+
+def parse_robot_topic(name: str, stack_ns: str = '/') -> tuple[int, Topic] | None:
+    """``(robot id, Topic)`` of an absolute robot topic name, or None if it is not one."""
+    prefix = stack_ns.rstrip('/') + '/'
+    if not name.startswith(prefix):
+        return None
+    match = _ROBOT_NAME.match(name[len(prefix) :])
+    if match is None:
+        return None
+    for t in ROBOT_TOPICS:
+        if t.name == match.group(2):
+            return int(match.group(1)), t
+    return None
+
+
+def topic_of(name: str, stack_ns: str = '/') -> Topic | None:
+    """The :class:`Topic` an absolute name belongs to (any robot id), or None."""
+    for t in STACK_TOPICS:
+        if stack_topic(t, stack_ns) == name:
+            return t
+    parsed = parse_robot_topic(name, stack_ns)
+    return None if parsed is None else parsed[1]
