@@ -24,6 +24,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 __all__ = [
+    'CONTROLLER_NODE',
+    'RECORDER_NODE',
+    'SIM_NODE',
+    'VIRTUAL_CENTER_NODE',
+    'controller_node_name',
+    'stack_node_name',
     'CLOCK',
     'CMD_VEL',
     'LATEST',
@@ -48,6 +54,13 @@ __all__ = [
     'stack_topic_table',
     'topic_of',
 ]
+
+
+#: Node names (the controllers run in their robot's namespace, the others in the stack's).
+SIM_NODE = 'unicycle_sim'
+VIRTUAL_CENTER_NODE = 'virtual_center'
+CONTROLLER_NODE = 'controller'
+RECORDER_NODE = 'recorder'
 
 
 @dataclass(frozen=True)
@@ -202,6 +215,16 @@ def robot_topic(topic: Topic, robot_id: int, stack_ns: str = '/') -> str:
     if not topic.per_robot:
         raise ValueError(f'{topic.name} is not a robot topic: use stack_topic')
     return _join(_join(stack_ns, robot_namespace(robot_id)), topic.name)
+
+
+def controller_node_name(robot_id: int, stack_ns: str = '/') -> str:
+    """The fully qualified name of robot ``robot_id``'s controller: ``/robot{i}/controller``."""
+    return _join(_join(stack_ns, robot_namespace(robot_id)), CONTROLLER_NODE)
+
+
+def stack_node_name(node: str, stack_ns: str = '/') -> str:
+    """The fully qualified name of a node of the stack namespace (``/virtual_center``)."""
+    return _join(stack_ns, node)
 
 
 def stack_namespace_of(robot_node_namespace: str) -> str:

@@ -7,7 +7,7 @@ through :func:`run` (or :func:`main_for`), so there is exactly one way to
   :class:`~formation_ctrl.core.errors.FormationError` or an rclpy ``ParameterException`` while
   constructing is bad input: ``prog: reason`` on stderr and exit code 2;
 * spin: one executor for all the process's nodes, chosen by ``FORMATION_EXECUTOR``
-  (:data:`EXECUTORS`; default ``lean``, see :mod:`formation_ctrl.ros.executors`), waiting in
+  (:data:`EXECUTORS`, default :data:`DEFAULT_EXECUTOR`), waiting in
   slices of :data:`SIGNAL_POLL` seconds so that a signal is seen promptly;
 * stop: a node ends the run by :meth:`StackNode.finish` (its exit code); SIGINT and SIGTERM
   call :meth:`StackNode.stop_requested` of every node (default: finish now; the recorder
@@ -40,6 +40,7 @@ from rclpy.task import Future
 from formation_ctrl.core.errors import FormationError
 
 __all__ = [
+    'DEFAULT_EXECUTOR',
     'EXECUTORS',
     'EXIT_BAD_INPUT',
     'EXIT_FAILED',
@@ -59,6 +60,9 @@ EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 #: A participant of the run is missing (start-up gave up, or a lockstep step timed out).
 EXIT_PARTICIPANT_MISSING = 3
+
+#: The executor a process uses unless FORMATION_EXECUTOR says otherwise.
+DEFAULT_EXECUTOR = 'single'
 
 #: Longest wait of one spin slice [s]; a signal is acted on within about this time.
 SIGNAL_POLL = 0.1
@@ -156,7 +160,7 @@ def run(
     ``args`` are the process arguments (``--ros-args`` and all; default ``sys.argv``);
     ``executor`` overrides ``FORMATION_EXECUTOR``.
     """
-    kind = executor or os.environ.get('FORMATION_EXECUTOR', 'lean')
+    kind = executor or os.environ.get('FORMATION_EXECUTOR', DEFAULT_EXECUTOR)
     if kind not in EXECUTORS:
         return _bad_input(
             prog,
