@@ -6,35 +6,53 @@ usage: interface_peer.py TYPE IN_TOPIC OUT_TOPIC
   origin: it adds the displacement to the pose it keeps and replies with the new pose.
 """
 
+from __future__ import annotations
+
 import importlib
 import sys
+from typing import Any
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
 
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.ros import interfaces as ifc
+from formation_ctrl.ros.runner import StackNode, main_for
 from formation_msgs.srv import Perturb
+
+USAGE = 'usage: interface_peer.py TYPE IN_TOPIC OUT_TOPIC'
 
 
 def load_type(name: str) -> type:
-    package, kind, cls = name.split('/')
-    return getattr(importlib.import_module(f'{package}.{kind}'), cls)
+    """The message class of ``'pkg/msg/Name'``."""
+    try:
+        package, kind, cls = name.split('/')
+        return getattr(importlib.import_module(f'{package}.{kind}'), cls)
+    except (ValueError, ImportError, AttributeError) as err:
+        raise FormationError(f'TYPE {name!r} is not a message type ({USAGE})') from err
 
 
-class InterfacePeer(Node):
-    def __init__(self, msg_type: type, in_topic: str, out_topic: str) -> None:
+class InterfacePeer(StackNode):
+    """Echoes IN_TOPIC to OUT_TOPIC (reliable, volatile, depth 100) and serves /perturb."""
+
+    def __init__(self) -> None:
+        argv = remove_ros_args(sys.argv)[1:]
+        if len(argv) != 3:
+            raise FormationError(f'expected 3 arguments, got {len(argv)} ({USAGE})')
+        msg_type = load_type(argv[0])
         super().__init__('interface_peer')
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.publisher = self.create_publisher(msg_type, out_topic, qos)
-        self.create_subscription(msg_type, in_topic, self.echo_callback, qos)
+        self.publisher = self.create_publisher(msg_type, argv[2], qos)
+        self.create_subscription(msg_type, argv[1], self.echo_callback, qos)
         self.poses = {i: [0.0, 0.0, 0.0] for i in (1, 2, 3)}
-        self.create_service(Perturb, '/perturb', self.perturb_callback)
+        self.create_service(Perturb, ifc.PERTURB.name, self.perturb_callback)
 
-    def echo_callback(self, msg: object) -> None:
+    def echo_callback(self, msg: Any) -> None:
         self.publisher.publish(msg)
 
-    def perturb_callback(self, request: Perturb.Request, response: Perturb.Response):
+    def perturb_callback(
+        self, request: Perturb.Request, response: Perturb.Response
+    ) -> Perturb.Response:
         pose = self.poses.get(request.robot_id)
         if pose is None:
             response.success = False
@@ -49,17 +67,7 @@ class InterfacePeer(Node):
         return response
 
 
-def main() -> None:
-    rclpy.init()
-    node = InterfacePeer(load_type(sys.argv[1]), sys.argv[2], sys.argv[3])
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+main = main_for(InterfacePeer, 'interface_peer')
 
 if __name__ == '__main__':
     main()

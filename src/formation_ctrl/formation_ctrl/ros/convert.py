@@ -11,18 +11,24 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 
-from formation_ctrl.core.controller_core import yaw_from_quaternion
+from formation_ctrl.core.controller_core import Command, ErrorSample, yaw_from_quaternion
 from formation_ctrl.core.trajectory import Reference
-from formation_msgs.msg import TrackingError, VirtualCenter
+from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
 
 __all__ = [
+    'controller_status_msg',
+    'fill_odometry',
     'odometry_pose',
     'reference_from_msg',
     'reference_to_msg',
     'stamp_ns',
+    'step_command_msg',
     'time_msg',
+    'tracking_error_msg',
+    'twist_msg',
 ]
 
 
@@ -99,3 +105,62 @@ def tracking_error_msg(
     msg.header.stamp = time_msg(t_ns)
     msg.header.frame_id = 'world'
     return msg
+
+
+def step_command_msg(robot_id: int, step: int, t_ns: int, command: Command) -> StepCommand:
+    """Robot ``robot_id``'s command (v [m/s], omega [rad/s]) for ``step``, stamped ``t_ns``."""
+    msg = StepCommand(robot_id=robot_id, step=step, v=command.v, omega=command.omega)
+    msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = f'robot{robot_id}/base_link'
+    return msg
+
+
+def twist_msg(command: Command) -> Twist:
+    """A command as a body-frame Twist (linear.x = v [m/s], angular.z = omega [rad/s])."""
+    msg = Twist()
+    msg.linear.x = command.v
+    msg.angular.z = command.omega
+    return msg
+
+
+def controller_status_msg(
+    robot_id: int, sample: ErrorSample, command: Command, t_ns: int
+) -> ControllerStatus:
+    """What robot ``robot_id``'s controller did for ``sample`` (commands, mu_i, share of V)."""
+    msg = ControllerStatus(
+        robot_id=robot_id,
+        step=sample.step,
+        v=command.v,
+        omega=command.omega,
+        v_desired=sample.desired.v,
+        omega_desired=sample.desired.omega,
+        mu_x=float(command.mu[0]),
+        mu_y=float(command.mu[1]),
+        lyapunov_share=command.lyapunov_share,
+        missing_neighbours=len(command.missing),
+        saturated=command.saturated,
+    )
+    msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = 'world'
+    return msg
+
+
+def import_message_type(type_name: str) -> type:
+    """The Python class of the message type ``pkg/msg/Name`` (for a raw publisher or
+    subscription of a type known only by name, as in a bag or the graph).
+
+    Raises FormationError naming the type if the name is malformed or the class is missing.
+    """
+    import importlib
+
+    from formation_ctrl.core.errors import FormationError
+
+    parts = type_name.split('/')
+    if len(parts) != 3 or not all(parts):
+        raise FormationError(f'{type_name!r} is not a message type name (pkg/msg/Name)')
+    package, kind, name = parts
+    try:
+        msg_type: type = getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except (ImportError, AttributeError) as exc:
+        raise FormationError(f'cannot import message type {type_name}: {exc}') from exc
+    return msg_type
