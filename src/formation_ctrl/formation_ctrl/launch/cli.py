@@ -1,0 +1,287 @@
+"""The launcher's command line: ``python -m formation_ctrl.launch run|node ...``.
+
+``run [SCENARIO] [options]`` starts the whole stack and supervises it (scripts/run.sh);
+``node sim|controller|virtual_center SCENARIO [ROBOT] [options]`` replaces itself by one node,
+started with exactly the arguments ``run`` would give it (scripts/sim.sh, controller.sh,
+virtual_center.sh). Options are checked before anything starts (exit 2 naming the option).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import os
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+from formation_ctrl.core.errors import FormationError, ParameterError, ScenarioError
+
+from .spec import EXECUTORS, ROLES, NodeParam, ProcessSpec, StackSpec, processes
+from .summary import read_summary
+from .supervisor import Supervisor
+
+__all__ = ['main']
+
+EXIT_BAD_OPTION = 2
+DEFAULT_SCENARIO = 'paper_tracking_connected'
+#: The script that runs each command (the name in messages and --help).
+PROGS = {
+    'run': 'run.sh',
+    'sim': 'sim.sh',
+    'controller': 'controller.sh',
+    'virtual_center': 'virtual_center.sh',
+}
+#: Module of the executor that may not exist yet (formation_ctrl.ros.runner imports it).
+_EXECUTOR_MODULES = {'lean': 'formation_ctrl.ros.executors'}
+#: Options of a single node: the roles each applies to, and why not to the others.
+_NODE_OPTIONS: dict[str, tuple[str, ...]] = {
+    'lockstep': ('sim', 'controller'),
+    'duration': ('sim',),
+    'rate': ('sim',),
+    'v_max': ('controller',),
+    'omega_max': ('controller',),
+    'link_delay': ('controller',),
+    'link_loss': ('controller',),
+}
+_WHY_NOT = {
+    ('virtual_center', 'lockstep'): (
+        'it has no mode (it publishes the reference of every step ahead of '
+        '/clock in real time and in lockstep alike); give --lockstep to the simulator and the '
+        'controllers'
+    ),
+}
+
+_RUN_DESCRIPTION = """\
+Runs a whole scenario as separate ROS 2 processes: the recorder (unless --no-record), the
+virtual centre, one controller per robot and the simulator. Shows the simulator's progress,
+stops everything at the end or on Ctrl-C (the recorder last), leaves no process behind.
+Exit code: 0 success; the simulator's code if it failed (2 bad input, 3 a participant
+missing); 1 if another node died or failed while stopping; 2 bad options; 130 interrupted."""
+
+_NODE_DESCRIPTION = """\
+Starts {title} for a scenario, with exactly the arguments scripts/run.sh gives it."""
+
+
+def _add_common(parser: argparse.ArgumentParser, param_help: str) -> None:
+    parser.add_argument(
+        '--lockstep',
+        action='store_true',
+        help='deterministic lockstep sim time (default: real time)',
+    )
+    parser.add_argument(
+        '--duration', type=float, metavar='S', help="run length [s] (default: the scenario's)"
+    )
+    parser.add_argument(
+        '--rate',
+        type=float,
+        metavar='R',
+        help='real-time factor: lockstep 0 = as fast as possible (default 0); real time: sim '
+        'seconds per wall second (default 1)',
+    )
+    parser.add_argument(
+        '--v-max', type=float, metavar='V', help='|v| limit of every controller [m/s]'
+    )
+    parser.add_argument('--omega-max', type=float, metavar='W', help='|omega| limit [rad/s]')
+    parser.add_argument(
+        '--link-delay', type=int, metavar='K', help='delay every neighbour link by K steps'
+    )
+    parser.add_argument(
+        '--link-loss',
+        type=float,
+        metavar='P',
+        help='lose neighbour messages with probability P (deterministic; seed with '
+        'controller:link_seed)',
+    )
+    parser.add_argument(
+        '--executor', choices=EXECUTORS, help='FORMATION_EXECUTOR of every node (default: theirs)'
+    )
+    parser.add_argument('--param', action='append', default=[], metavar='PARAM', help=param_help)
+
+
+def _run_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROGS['run'],
+        description=_RUN_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        'scenario',
+        nargs='?',
+        default=DEFAULT_SCENARIO,
+        help=f'a YAML file, or a name under config/ (default: {DEFAULT_SCENARIO})',
+    )
+    _add_common(
+        parser,
+        f'NODE:NAME:=VALUE: extra ROS parameter for one kind of node ({", ".join(ROLES)}), '
+        'passed as given; repeatable',
+    )
+    parser.add_argument('--no-record', dest='record', action='store_false', help='do not record')
+    parser.add_argument(
+        '--bag', metavar='DIR', help='record into DIR (default: bags/<scenario>-<YYYYmmdd-HHMMSS>)'
+    )
+    parser.add_argument(
+        '--logs',
+        metavar='DIR',
+        help='node logs and summary.json go here (default: a new temporary directory)',
+    )
+    return parser
+
+
+def _node_parser(role: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROGS[role], description=_NODE_DESCRIPTION.format(title=_title(role))
+    )
+    parser.add_argument('scenario', help='a YAML file, or a name under config/')
+    if role == 'controller':
+        parser.add_argument('robot', type=int, help='the robot id (1..n)')
+    _add_common(
+        parser, 'NAME:=VALUE: extra ROS parameter for the node, passed as given; repeatable'
+    )
+    return parser
+
+
+def _title(role: str) -> str:
+    return {'controller': 'the controller of one robot'}.get(role, ROLES[role].title)
+
+
+def _fail(prog: str, message: str) -> int:
+    print(f'{prog}: {message}', file=sys.stderr, flush=True)
+    return EXIT_BAD_OPTION
+
+
+def _check_runnable(spec: StackSpec, procs: Sequence[ProcessSpec]) -> None:
+    """The executables exist and the chosen executor is there (a ParameterError if not)."""
+    module = _EXECUTOR_MODULES.get(spec.executor or '')
+    if module is not None and importlib.util.find_spec(module) is None:
+        raise ParameterError(f'--executor {spec.executor}: not in this tree yet ({module})')
+    for proc in procs:
+        if not Path(proc.argv[0]).is_file():
+            raise ParameterError(
+                f'{proc.argv[0]} not found: build the workspace first (scripts/setup.sh)'
+            )
+
+
+def _spec_options(args: argparse.Namespace) -> dict[str, object]:
+    return {
+        'lockstep': args.lockstep,
+        'duration': args.duration,
+        'rate': args.rate,
+        'v_max': args.v_max,
+        'omega_max': args.omega_max,
+        'link_delay': args.link_delay,
+        'link_loss': args.link_loss,
+        'executor': args.executor,
+    }
+
+
+def run_main(argv: Sequence[str]) -> int:
+    """``run``: the whole stack; the exit code."""
+    prog = PROGS['run']
+    args = _run_parser().parse_args(argv)
+    try:
+        spec = StackSpec.create(
+            args.scenario,
+            record=args.record,
+            bag=args.bag,
+            logs=args.logs,
+            params=args.param,
+            **_spec_options(args),  # type: ignore[arg-type]
+        )
+        logs = spec.logs or Path(tempfile.mkdtemp(prefix=f'formation-run-{spec.scenario.name}-'))
+        spec = dataclasses.replace(spec, logs=logs, summary=spec.summary or logs / 'summary.json')
+        procs = processes(spec)
+        _check_runnable(spec, procs)
+    except (ParameterError, ScenarioError) as err:
+        return _fail(prog, str(err))
+    logs.mkdir(parents=True, exist_ok=True)
+    if spec.bag is not None:
+        spec.bag.parent.mkdir(parents=True, exist_ok=True)
+    ids = ' '.join(str(i) for i in spec.robot_ids)
+    print(
+        f'{prog}: {spec.scenario.name} ({spec.mode}), robots: {ids}; logs in {logs}',
+        file=sys.stderr,
+        flush=True,
+    )
+    result = Supervisor(procs, prog=prog).run()
+    _report(prog, spec, result.failed)
+    return result.code
+
+
+def _report(prog: str, spec: StackSpec, failed: Sequence[str]) -> None:
+    """After the run: the recorder's counts and bag, and where the summary is."""
+    lines: list[str] = []
+    if spec.record and spec.logs is not None:
+        log = spec.logs / 'recorder.log'
+        text = log.read_text(errors='replace') if log.is_file() else ''
+        lines += [line for line in text.splitlines() if 'messages' in line][-20:]
+        if 'recorder' in failed:
+            lines.append(
+                f'{prog}: the bag may be incomplete; repair it: scripts/bag_repair.sh {spec.bag}'
+            )
+        lines.append(f'{prog}: recorded to {spec.bag}')
+    if spec.summary is not None:
+        try:
+            summary = read_summary(spec.summary)
+        except FormationError as err:
+            lines.append(f'{prog}: {err}')
+        else:
+            if summary is None:
+                lines.append(
+                    f'{prog}: no summary: the simulator did not write {spec.summary} (it stopped '
+                    'before the end of the run, or it has no summary parameter yet)'
+                )
+            else:
+                lines.append(f'{prog}: summary in {spec.summary}')
+    if lines:
+        print('\n'.join(lines), file=sys.stderr, flush=True)
+
+
+def node_main(role: str, argv: Sequence[str]) -> int:
+    """``node ROLE``: replace this process by one node (returns only on bad options)."""
+    prog = PROGS[role]
+    args = _node_parser(role).parse_args(argv)
+    options = _spec_options(args)
+    for name, roles in _NODE_OPTIONS.items():
+        if role not in roles and options[name] not in (None, False):
+            option = '--' + name.replace('_', '-')
+            why = _WHY_NOT.get(
+                (role, name), f'it applies to {", ".join(ROLES[r].title for r in roles)} only'
+            )
+            return _fail(prog, f'{option} does not apply to {ROLES[role].title}: {why}')
+    try:
+        params = [NodeParam.parse(text, role) for text in args.param]
+        spec = StackSpec.create(args.scenario, record=False, params=params, **options)  # type: ignore[arg-type]
+        name = f'controller{args.robot}' if role == 'controller' else role
+        chosen = [p for p in processes(spec) if p.name == name]
+        if not chosen:
+            raise ParameterError(
+                f'ROBOT {args.robot}: not a robot of {spec.scenario.name!r} '
+                f'(robots {", ".join(str(i) for i in spec.robot_ids)})'
+            )
+        _check_runnable(spec, chosen)
+    except (ParameterError, ScenarioError) as err:
+        return _fail(prog, str(err))
+    process = chosen[0]
+    os.execve(process.argv[0], process.argv, {**os.environ, **dict(process.env)})
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    usage = (
+        'usage: python -m formation_ctrl.launch run [SCENARIO] [options]\n'
+        '       python -m formation_ctrl.launch node {sim,controller,virtual_center} '
+        'SCENARIO [ROBOT] [options]\n'
+        '(--help after a command for its options)'
+    )
+    if args[:1] == ['run']:
+        return run_main(args[1:])
+    if args[:1] == ['node'] and len(args) > 1 and args[1] in PROGS and args[1] != 'run':
+        return node_main(args[1], args[2:])
+    if args[:1] in (['-h'], ['--help']):
+        print(usage)
+        return 0
+    print(usage, file=sys.stderr)
+    return EXIT_BAD_OPTION

@@ -1,0 +1,564 @@
+"""The stack as data: which processes a run starts, in which order, with which arguments.
+
+Pure (no process is started here, nothing of rclpy is imported): :meth:`StackSpec.create`
+turns the launcher's options into a validated, frozen :class:`StackSpec` (every option and the
+scenario are checked before anything starts, and an error names the option and its value);
+:func:`processes` turns that into the ordered :class:`ProcessSpec` list:
+
+1. the recorder (unless ``record`` is off), first, so that its subscriptions exist before
+   anything is published;
+2. the virtual centre;
+3. one controller per robot, in scenario order, in namespace ``/robot{i}``;
+4. the simulator, last: it waits for every node above (``wait_for_nodes``), then starts t = 0.
+
+The launcher knows each node's parameters by name only (:data:`ROLES`, the names each node
+declares; tests/unit/test_launch_spec.py checks them against the nodes' sources). A few are set
+by the launcher itself: those an option sets (``duration``, ``real_time_factor``, ``v_max``,
+``omega_max``, ``link_delay_steps``, ``link_loss``, ``summary``, ``output``, and the extra nodes
+of ``wait_for_nodes``) may be given as ``--param`` too and are then checked like the option;
+the rest (``scenario``, ``robot_id``, ``lockstep``, ``use_sim_time``) only the launcher sets, so
+that every node of a run agrees on them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import InitVar, dataclass
+from pathlib import Path
+
+import yaml
+
+from formation_ctrl.core.errors import ParameterError, shorten
+from formation_ctrl.core.paths import repository_root
+from formation_ctrl.core.scenario import Scenario, load_scenario
+
+__all__ = [
+    'EXECUTORS',
+    'ROLES',
+    'NodeParam',
+    'ProcessSpec',
+    'Role',
+    'StackSpec',
+    'processes',
+    'resolve_scenario',
+    'ros_value',
+]
+
+#: Values of FORMATION_EXECUTOR the nodes understand (formation_ctrl.ros.runner.EXECUTORS).
+EXECUTORS = ('single', 'events', 'lean')
+
+#: Parameters rclpy declares on every node.
+_RCLPY_PARAMETERS = frozenset({'use_sim_time'})
+
+
+@dataclass(frozen=True)
+class Role:
+    """One kind of node of the stack: its executable and the parameter names it declares."""
+
+    name: str
+    title: str
+    package: str
+    executable: str
+    parameters: frozenset[str]
+
+    def executable_path(self, install: Path) -> Path:
+        return install / self.package / 'lib' / self.package / self.executable
+
+
+ROLES: Mapping[str, Role] = {
+    role.name: role
+    for role in (
+        Role(
+            'sim',
+            'the simulator',
+            'unicycle_sim',
+            'unicycle_sim',
+            frozenset(
+                {
+                    'scenario', 'lockstep', 'rate', 'real_time_factor', 'duration',
+                    'cmd_timeout', 'deadline', 'twist_commands', 'contact_distance',
+                    'wait_for_stack', 'wait_for_nodes', 'startup_timeout', 'step_timeout',
+                    'clock_period', 'progress_period', 'summary',
+                }
+            ),
+        ),
+        Role(
+            'virtual_center',
+            'the virtual centre',
+            'formation_ctrl',
+            'virtual_center',
+            frozenset({'scenario', 'lead_time'}),
+        ),
+        Role(
+            'controller',
+            'the controllers',
+            'formation_ctrl',
+            'controller',
+            frozenset(
+                {
+                    'scenario', 'robot_id', 'lockstep', 'stale_after', 'v_max', 'omega_max',
+                    'link_delay_steps', 'link_loss', 'link_seed', 'wait_for_neighbours',
+                    'status_period',
+                }
+            ),
+        ),
+        Role(
+            'recorder',
+            'the recorder',
+            'formation_ctrl',
+            'recorder',
+            frozenset(
+                {
+                    'topics', 'scenario', 'all_topics', 'exclude', 'discovery_period', 'output',
+                    'bags_root', 'name', 'log_time', 'flush_period', 'compression',
+                    'chunk_size', 'qos_depth', 'report_period', 'drain_quiet', 'drain_timeout',
+                }
+            ),
+        ),
+    )
+}  # fmt: skip
+
+#: Parameters an option sets: (role, parameter) -> (StackSpec field, the option).
+_OPTION_PARAMETERS: Mapping[tuple[str, str], tuple[str, str]] = {
+    ('sim', 'duration'): ('duration', '--duration'),
+    ('sim', 'real_time_factor'): ('rate', '--rate'),
+    ('sim', 'wait_for_nodes'): ('wait_for', 'wait_for'),
+    ('sim', 'summary'): ('summary', '--logs'),
+    ('controller', 'v_max'): ('v_max', '--v-max'),
+    ('controller', 'omega_max'): ('omega_max', '--omega-max'),
+    ('controller', 'link_delay_steps'): ('link_delay', '--link-delay'),
+    ('controller', 'link_loss'): ('link_loss', '--link-loss'),
+    ('recorder', 'output'): ('bag', '--bag'),
+}
+
+#: Parameters only the launcher sets, and why.
+_FIXED_PARAMETERS: Mapping[str, str] = {
+    'scenario': 'the SCENARIO argument sets it for every node',
+    'robot_id': 'the launcher starts one controller per robot of the scenario',
+    'lockstep': 'every node of a run is in the same mode: use --lockstep',
+    'use_sim_time': 'the launcher sets it (the nodes follow /clock, the simulator publishes it)',
+}
+
+
+def _is_fixed(role: str, name: str) -> bool:
+    return name in _FIXED_PARAMETERS and (name in ROLES[role].parameters or name == 'use_sim_time')
+
+
+@dataclass(frozen=True)
+class NodeParam:
+    """An extra ROS parameter for every node of one role, passed as ``-p NAME:=VALUE``.
+
+    ``value`` is kept as given (ROS parses it as YAML), so a value with spaces or a list
+    reaches the node intact as one argument.
+    """
+
+    role: str
+    name: str
+    value: str
+
+    @classmethod
+    def parse(cls, text: str, role: str | None = None) -> NodeParam:
+        """``NODE:NAME:=VALUE`` (or ``NAME:=VALUE`` when ``role`` is given)."""
+        shape = 'NAME:=VALUE' if role else 'NODE:NAME:=VALUE'
+        rest = text
+        if role is None:
+            role, sep, rest = text.partition(':')
+            if not sep:
+                raise ParameterError(f'--param {text!r}: expected {shape}')
+        name, sep, value = rest.partition(':=')
+        if not sep or not name:
+            raise ParameterError(f'--param {text!r}: expected {shape}')
+        return cls(role, name, value)
+
+    @property
+    def text(self) -> str:
+        return f'{self.role}:{self.name}:={self.value}'
+
+    def check(self) -> None:
+        """A ParameterError unless the role exists and declares the parameter."""
+        if self.role not in ROLES:
+            raise ParameterError(
+                f'--param {self.text!r}: unknown node {self.role!r} (choose {", ".join(ROLES)})'
+            )
+        role = ROLES[self.role]
+        if (self.role, self.name) in _OPTION_PARAMETERS:
+            return
+        if _is_fixed(self.role, self.name):
+            raise ParameterError(
+                f'--param {self.text!r}: {self.name} is not settable: '
+                f'{_FIXED_PARAMETERS[self.name]}'
+            )
+        if self.name not in role.parameters | _RCLPY_PARAMETERS:
+            raise ParameterError(
+                f'--param {self.text!r}: unknown parameter {self.name!r} of {role.title} '
+                f'(known: {", ".join(sorted(role.parameters))})'
+            )
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """One process of a run, as the supervisor starts it."""
+
+    name: str
+    role: str
+    argv: tuple[str, ...]
+    #: Variables set for this process on top of the launcher's environment.
+    env: tuple[tuple[str, str], ...] = ()
+    #: Its stdout and stderr go here (None: inherited, for a start by hand).
+    log: Path | None = None
+    #: Its output is also shown on the launcher's terminal (the simulator's progress lines).
+    terminal: bool = False
+
+
+@dataclass(frozen=True)
+class StackSpec:
+    """A validated description of one run (build it with :meth:`create`)."""
+
+    scenario_path: Path
+    scenario: Scenario
+    lockstep: bool = False
+    #: Run length [s]; None: the scenario's.
+    duration: float | None = None
+    #: Real-time factor (sim s per wall s); lockstep 0 = as fast as possible. None: 1 in real
+    #: time, 0 in lockstep.
+    rate: float | None = None
+    record: bool = True
+    #: The recorder's bag directory (absolute; with ``record``).
+    bag: Path | None = None
+    #: Node logs go here, one ``<name>.log`` per process (None: to the terminal).
+    logs: Path | None = None
+    #: Actuator limits of every controller [m/s, rad/s]; 0 = none; None: the node's default.
+    v_max: float | None = None
+    omega_max: float | None = None
+    #: Injected link delay [steps] and loss probability on every neighbour link.
+    link_delay: int | None = None
+    link_loss: float | None = None
+    params: tuple[NodeParam, ...] = ()
+    #: FORMATION_EXECUTOR for every node (None: the nodes' default).
+    executor: str | None = None
+    #: Further nodes (full names) the simulator waits for, e.g. a test's probe.
+    wait_for: tuple[str, ...] = ()
+    #: Where the simulator writes its end-of-run summary (JSON); None: nowhere.
+    summary: Path | None = None
+    #: How the options were given, for error messages: field -> label (default: the option).
+    labels: InitVar[Mapping[str, str] | None] = None
+
+    def __post_init__(self, labels: Mapping[str, str] | None) -> None:
+        for param in self.params:
+            param.check()
+            if (param.role, param.name) in _OPTION_PARAMETERS:
+                raise ParameterError(
+                    f'--param {param.text!r}: set through StackSpec.'
+                    f'{_OPTION_PARAMETERS[param.role, param.name][0]}'
+                )
+        for name in dataclasses.fields(self):
+            check = _CHECKS.get(name.name)
+            if check is not None:
+                check(self, (labels or {}).get(name.name, _option(name.name)))
+
+    @property
+    def robot_ids(self) -> tuple[int, ...]:
+        return self.scenario.robot_ids
+
+    @property
+    def mode(self) -> str:
+        return 'lockstep' if self.lockstep else 'real time'
+
+    @classmethod
+    def create(
+        cls,
+        scenario: str | Path,
+        *,
+        lockstep: bool = False,
+        duration: float | None = None,
+        rate: float | None = None,
+        record: bool = True,
+        bag: str | Path | None = None,
+        logs: str | Path | None = None,
+        v_max: float | None = None,
+        omega_max: float | None = None,
+        link_delay: int | None = None,
+        link_loss: float | None = None,
+        params: Iterable[NodeParam | str] = (),
+        executor: str | None = None,
+        wait_for: Sequence[str] = (),
+        summary: str | Path | None = None,
+        root: Path | None = None,
+        now: float | None = None,
+    ) -> StackSpec:
+        """Validate the options and the scenario (found as a path or a name under config/).
+
+        Raises ParameterError naming the option and value, or ScenarioError naming the
+        scenario's key. ``bag`` defaults to ``bags/<scenario>-<YYYYmmdd-HHMMSS>`` (at ``now``,
+        seconds since the epoch) and must not exist yet. ``params`` are ``NODE:NAME:=VALUE``
+        texts or NodeParams; a parameter an option sets becomes that option (given both
+        ways: an error).
+        """
+        base = repository_root() if root is None else root
+        path = resolve_scenario(scenario, base)
+        loaded = load_scenario(path)
+        options: dict[str, object] = {
+            'duration': duration,
+            'rate': rate,
+            'v_max': v_max,
+            'omega_max': omega_max,
+            'link_delay': link_delay,
+            'link_loss': link_loss,
+            'bag': None if bag is None else Path(bag).absolute(),
+            'summary': None if summary is None else Path(summary).absolute(),
+        }
+        labels: dict[str, str] = {}
+        extra_wait: list[str] = list(wait_for)
+        passed: list[NodeParam] = []
+        for item in params:
+            param = NodeParam.parse(item) if isinstance(item, str) else item
+            param.check()
+            target = _OPTION_PARAMETERS.get((param.role, param.name))
+            if target is None:
+                passed.append(param)
+                continue
+            name, option = target
+            label = f'--param {param.text!r}'
+            if name == 'wait_for':
+                extra_wait += _node_names(param.value, label)
+                continue
+            if options[name] is not None:
+                raise ParameterError(f'{label}: {param.name} is already set by {option}')
+            options[name] = _convert(name, param.value, label)
+            labels[name] = label
+        if record and options['bag'] is None:
+            stamp = time.strftime('%Y%m%d-%H%M%S', time.localtime(now))
+            options['bag'] = base / 'bags' / f'{loaded.name}-{stamp}'
+        bag_path = options['bag']
+        if record and isinstance(bag_path, Path) and bag_path.exists():
+            label = labels.get('bag', '--bag')
+            raise ParameterError(
+                f'{_given(label, str(bag_path))}: the bag directory already exists'
+            )
+        return cls(
+            scenario_path=path,
+            scenario=loaded,
+            lockstep=lockstep,
+            record=record,
+            logs=None if logs is None else Path(logs).absolute(),
+            params=tuple(passed),
+            executor=executor,
+            wait_for=tuple(dict.fromkeys(extra_wait)),
+            labels=labels,
+            **options,  # type: ignore[arg-type]
+        )
+
+    def sim_wait_list(self) -> tuple[str, ...]:
+        """Full names of the nodes the simulator waits for before it starts the run."""
+        names = ['/virtual_center', *(f'/robot{i}/controller' for i in self.robot_ids)]
+        if self.record:
+            names.append('/recorder')
+        return tuple(dict.fromkeys([*names, *self.wait_for]))
+
+
+def resolve_scenario(scenario: str | Path, root: Path) -> Path:
+    """An existing scenario file: ``scenario`` itself, else ``config/<scenario>[.yaml]``."""
+    given = Path(scenario)
+    for candidate in (given, root / 'config' / given, root / 'config' / f'{scenario}.yaml'):
+        if candidate.is_file():
+            return candidate.resolve()
+    raise ParameterError(f'scenario {str(scenario)!r}: no such file (nor under config/)')
+
+
+def ros_value(value: bool | int | float | str | Sequence[str]) -> str:
+    """``value`` as a ROS ``-p`` argument parses it back (a float always has a point)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        text = repr(value)
+        if 'e' in text and '.' not in text:
+            mantissa, exponent = text.split('e')
+            text = f'{mantissa}.0e{exponent}'
+        return text
+    if isinstance(value, str):
+        return value
+    return '[' + ','.join(value) + ']'
+
+
+def processes(spec: StackSpec, install: Path | None = None) -> tuple[ProcessSpec, ...]:
+    """The processes of ``spec`` in start order (the recorder first, the simulator last)."""
+    lib = repository_root() / 'install' if install is None else install
+    scenario = ('-p', f'scenario:={spec.scenario_path}')
+    sim_time = ('-p', 'use_sim_time:=true')
+    env = (('FORMATION_EXECUTOR', spec.executor),) if spec.executor else ()
+
+    def make(name: str, role: str, args: Sequence[str], terminal: bool = False) -> ProcessSpec:
+        extra = [a for p in spec.params if p.role == role for a in ('-p', f'{p.name}:={p.value}')]
+        return ProcessSpec(
+            name=name,
+            role=role,
+            argv=(str(ROLES[role].executable_path(lib)), '--ros-args', *args, *extra),
+            env=env,
+            log=None if spec.logs is None else spec.logs / f'{name}.log',
+            terminal=terminal,
+        )
+
+    def p(name: str, value: bool | int | float | str | Sequence[str] | Path | None) -> list[str]:
+        if value is None:
+            return []
+        return ['-p', f'{name}:={ros_value(str(value) if isinstance(value, Path) else value)}']
+
+    def real(value: float | None) -> float | None:  # an int given as --param is a double
+        return None if value is None else float(value)
+
+    out = []
+    if spec.record:
+        out.append(make('recorder', 'recorder', [*scenario, *p('output', spec.bag), *sim_time]))
+    out.append(make('virtual_center', 'virtual_center', [*scenario, *sim_time]))
+    for i in spec.robot_ids:
+        args = [
+            '-r', f'__ns:=/robot{i}', *scenario, *p('robot_id', i), *sim_time,
+            *p('lockstep', spec.lockstep), *p('v_max', real(spec.v_max)),
+            *p('omega_max', real(spec.omega_max)), *p('link_delay_steps', spec.link_delay),
+            *p('link_loss', real(spec.link_loss)),
+        ]  # fmt: skip
+        out.append(make(f'controller{i}', 'controller', args))
+    rate = 0.0 if spec.rate is None and spec.lockstep else real(spec.rate)
+    args = [
+        *scenario, *p('lockstep', spec.lockstep), *p('duration', real(spec.duration)),
+        *p('real_time_factor', rate), *p('wait_for_nodes', spec.sim_wait_list()),
+        *p('summary', spec.summary),
+    ]  # fmt: skip
+    out.append(make('sim', 'sim', args, terminal=True))
+    return tuple(out)
+
+
+# -- option checks ---------------------------------------------------------------------------
+def _option(name: str) -> str:
+    return {
+        'wait_for': '--param sim:wait_for_nodes',
+        'summary': '--param sim:summary',
+    }.get(name, '--' + name.replace('_', '-'))
+
+
+def _given(label: str, value: object) -> str:
+    """``--duration 5``, or the ``--param`` text (which holds the value) as it was given."""
+    return label if label.startswith('--param') else f'{label} {shorten(value)}'
+
+
+def _number(value: object, label: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(f'{_given(label, value)}: not a number')
+    return float(value)
+
+
+def _finite_at_least_zero(value: object, label: str) -> float:
+    number = _number(value, label)
+    if not (math.isfinite(number) and number >= 0.0):
+        raise ParameterError(f'{_given(label, value)}: must be a finite number >= 0')
+    return number
+
+
+def _check_duration(spec: StackSpec, label: str) -> None:
+    if spec.duration is None:
+        return
+    duration = _number(spec.duration, label)
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise ParameterError(f'{_given(label, duration)}: must be a finite number > 0 s')
+    if duration > spec.scenario.duration:
+        raise ParameterError(
+            f'{_given(label, duration)}: longer than the scenario {spec.scenario.name!r} '
+            f'({spec.scenario.duration:g} s), over which its trajectories are validated; '
+            "lengthen the scenario's duration instead"
+        )
+
+
+def _check_rate(spec: StackSpec, label: str) -> None:
+    if spec.rate is None:
+        return
+    rate = _finite_at_least_zero(spec.rate, label)
+    if rate == 0.0 and not spec.lockstep:
+        raise ParameterError(
+            f'{_given(label, rate)}: must be > 0 in real time (0 = as fast as possible is '
+            'lockstep only)'
+        )
+
+
+def _check_limit(name: str) -> Callable[[StackSpec, str], None]:
+    def check(spec: StackSpec, label: str) -> None:
+        value = getattr(spec, name)
+        if value is not None:
+            _finite_at_least_zero(value, label)
+
+    return check
+
+
+def _check_link_delay(spec: StackSpec, label: str) -> None:
+    value = spec.link_delay
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ParameterError(f'{_given(label, value)}: must be a whole number of steps >= 0')
+
+
+def _check_link_loss(spec: StackSpec, label: str) -> None:
+    if spec.link_loss is None:
+        return
+    loss = _number(spec.link_loss, label)
+    if not 0.0 <= loss < 1.0:
+        raise ParameterError(f'{_given(label, loss)}: must be in [0, 1)')
+
+
+def _check_bag(spec: StackSpec, label: str) -> None:
+    if spec.record and spec.bag is None:
+        raise ParameterError('record is set but no bag directory is given')
+    if not spec.record and spec.bag is not None:
+        raise ParameterError(f'{_given(label, str(spec.bag))}: given with --no-record')
+
+
+def _check_executor(spec: StackSpec, label: str) -> None:
+    if spec.executor is not None and spec.executor not in EXECUTORS:
+        raise ParameterError(
+            f'{_given(label, spec.executor)}: unknown executor (choose {", ".join(EXECUTORS)})'
+        )
+
+
+def _check_wait_for(spec: StackSpec, label: str) -> None:
+    for name in spec.wait_for:
+        if not name.startswith('/'):
+            raise ParameterError(f'{label}: node name {name!r} must be a full name (/...)')
+
+
+def _node_names(value: str, label: str) -> list[str]:
+    try:
+        names = yaml.safe_load(value)
+    except yaml.YAMLError as err:
+        raise ParameterError(f'{label}: not a list of node names ({err})') from err
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ParameterError(f'{label}: give a list of node names, e.g. [/a, /b]')
+    return [n for n in names if n]
+
+
+def _convert(name: str, value: str, label: str) -> object:
+    """The option value a ``--param`` text stands for (checked later, as the option is)."""
+    if name in ('bag', 'summary'):
+        if not value:
+            raise ParameterError(f'{label}: empty path')
+        return Path(value).absolute()
+    try:
+        return yaml.safe_load(value)
+    except yaml.YAMLError as err:
+        raise ParameterError(f'{label}: cannot parse {shorten(value)} ({err})') from err
+
+
+_CHECKS: Mapping[str, Callable[[StackSpec, str], None]] = {
+    'duration': _check_duration,
+    'rate': _check_rate,
+    'v_max': _check_limit('v_max'),
+    'omega_max': _check_limit('omega_max'),
+    'link_delay': _check_link_delay,
+    'link_loss': _check_link_loss,
+    'bag': _check_bag,
+    'executor': _check_executor,
+    'wait_for': _check_wait_for,
+}
