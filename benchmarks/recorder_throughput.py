@@ -11,7 +11,7 @@ for /recorder/ready and for one warm-up message per topic, publishes from this p
 messages/s spread over the T topics for
 S seconds with formation_ctrl.ros.qos.STACK_QOS, waits until the recorder reports every
 message or 2 s pass without progress, stops it with SIGINT, and counts the messages in the bag
-with formation_ctrl.recording.bag_io. Reports per rate: the achieved publish rate, messages
+with formation_ctrl.recording.reader. Reports per rate: the achieved publish rate, messages
 published and recorded, loss, and the recorder's CPU use (user+system time over the publishing
 window, in cores). The result is "zero loss up to R" for the highest such R.
 """
@@ -34,17 +34,13 @@ from pathlib import Path
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from formation_ctrl.recording import bag_io
-from formation_ctrl.ros.qos import STACK_QOS
+from formation_ctrl.recording.reader import open_bag
+from formation_ctrl.ros.qos import LATCHED_QOS, STACK_QOS
 from formation_msgs.msg import TrackingError
 
 ROOT = Path(__file__).resolve().parents[1]
-_LATCHED = QoSProfile(
-    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
 
 
 @dataclass
@@ -89,8 +85,8 @@ def run_rate(node: Node, rate: float, args: argparse.Namespace, work: Path) -> R
     counts: list[String] = []
     ready: list[String] = []
     subs = [
-        node.create_subscription(String, '/recorder/counts', counts.append, _LATCHED),
-        node.create_subscription(String, '/recorder/ready', ready.append, _LATCHED),
+        node.create_subscription(String, '/recorder/counts', counts.append, LATCHED_QOS),
+        node.create_subscription(String, '/recorder/ready', ready.append, LATCHED_QOS),
     ]
     recorder = subprocess.Popen(
         [
@@ -156,7 +152,7 @@ def run_rate(node: Node, rate: float, args: argparse.Namespace, work: Path) -> R
             recorder.wait()
         for s in subs:
             node.destroy_subscription(s)
-    recorded = bag_io.open_bag(bag).message_count - warm
+    recorded = open_bag(bag).message_count - warm
     return Result(rate, total / elapsed, total, recorded, cpu)
 
 

@@ -22,9 +22,11 @@ from formation_ctrl.analysis.run_data import from_bag, load_run
 from formation_ctrl.cli.plot_cli import main as plot_main
 from formation_ctrl.core.reference import RunResult, simulate_sampled
 from formation_ctrl.core.scenario import load_scenario
-from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.types import MessageTypes
+from formation_ctrl.recording.writer import BagWriter
+from formation_ctrl.ros.interfaces import stack_topic_table
 
-from .test_bag_io import clock, odometry, perturbation_event, status, tracking_error
+from .bag_helpers import clock, odometry, perturbation_event, status, tracking_error
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / 'config' / 'paper_tracking_connected.yaml'
@@ -99,10 +101,10 @@ def test_plot_cli_on_a_reference_run_writes_the_figures_and_metrics_that_match_t
 
 def write_bag_of(result: RunResult, path: Path) -> None:
     """The run as the stack would record it: clock, odometry, tracking errors, status, events."""
-    writer = bag_io.BagWriter(path, bag_io.MessageTypes(), {'scenario_name': 'ref-as-bag'})
+    writer = BagWriter(path, MessageTypes(), {'scenario_name': 'ref-as-bag'})
     ids = [int(i) for i in result.robot_ids]
-    for topic, type_name in bag_io.stack_topics(ids).items():
-        writer.add_topic(topic, type_name)
+    for topic, spec in stack_topic_table(ids).items():
+        writer.add_topic(topic, spec.type_name)
     (path / 'scenario.yaml').write_text(SCENARIO.read_text())
     kp = int(np.flatnonzero(result.t >= 25.0)[0])
     for k in range(result.t.size):

@@ -12,8 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
+
+from formation_ctrl.ros.qos import LATCHED_QOS
 
 from ..conftest import ROOT, SCRIPTS, Probe, Stack
 
@@ -23,12 +24,6 @@ SYNTHETIC = PEERS / 'synthetic_stack.py'
 ROBOTS = (1, 2, 3)
 #: The paper's IV-A connected case: robots 1, 2, 3 (the recorder derives the topics from it).
 SCENARIO = ROOT / 'config' / 'paper_tracking_connected.yaml'
-
-_LATCHED = QoSProfile(
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
 
 
 class RecorderHandle:
@@ -40,8 +35,8 @@ class RecorderHandle:
         self.bag = bag
         self.ready: list[String] = []
         self.counts: list[String] = []
-        probe.node.create_subscription(String, '/recorder/ready', self.ready.append, _LATCHED)
-        probe.node.create_subscription(String, '/recorder/counts', self.counts.append, _LATCHED)
+        probe.node.create_subscription(String, '/recorder/ready', self.ready.append, LATCHED_QOS)
+        probe.node.create_subscription(String, '/recorder/counts', self.counts.append, LATCHED_QOS)
 
     def start(self, *args: str, name: str = 'recorder') -> None:
         """Start scripts/record.sh with ``--output bag`` and wait for /recorder/ready."""

@@ -17,8 +17,9 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 
-from formation_ctrl.recording import bag_io
 from formation_ctrl.recording.errors import BagError
+from formation_ctrl.recording.reader import open_bag
+from formation_ctrl.ros.interfaces import stack_topic_table
 
 from ..conftest import SCRIPTS
 from .conftest import ROBOTS, SCENARIO, start_synthetic
@@ -39,7 +40,7 @@ def test_a_sigkilled_recorder_leaves_a_bag_that_opens_after_repair_minus_the_las
     assert stack.wait('recorder', 10) == -signal.SIGKILL
 
     with pytest.raises(BagError, match='bag_repair'):
-        bag_io.open_bag(recorder.bag)
+        open_bag(recorder.bag)
     with pytest.raises((FileNotFoundError, ValueError)):
         Reader(recorder.bag).open()
     done = subprocess.run(
@@ -59,12 +60,12 @@ def test_a_sigkilled_recorder_leaves_a_bag_that_opens_after_repair_minus_the_las
             decoded[channel.topic].append((message.log_time, msg))
     with Reader(recorder.bag) as bag:
         assert bag.message_count == sum(len(v) for v in decoded.values())
-    custom = bag_io.open_bag(recorder.bag).custom_data
+    custom = open_bag(recorder.bag).custom_data
     assert custom['scenario_yaml'] == SCENARIO.read_text()
     assert custom['repaired'] == 'true'
 
     horizon = killed_at - int(LOSS_BOUND * 1e9)
-    for topic in bag_io.stack_topics(ROBOTS):
+    for topic in stack_topic_table(ROBOTS):
         if topic in ('/perturbations', *(f'/robot{i}/cmd_vel' for i in ROBOTS)):
             continue
         times = [t for t, _ in decoded[topic]]

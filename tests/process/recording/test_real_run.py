@@ -21,7 +21,7 @@ from formation_ctrl.analysis.run_data import from_bag, from_run_result
 from formation_ctrl.cli.plot_cli import main as plot_main
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import load_scenario
-from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.reader import find_mcap
 
 from ..conftest import SCRIPTS
 from .conftest import ROBOTS, SCENARIO
@@ -43,7 +43,7 @@ def test_a_lockstep_run_is_recorded_completely_and_its_plots_agree_with_the_refe
     scenario = load_scenario(SCENARIO)
     steps = round(DURATION / scenario.period) + 1
     decoded: dict[str, list] = defaultdict(list)
-    with open(bag_io.find_mcap(bag), 'rb') as f:
+    with open(find_mcap(bag), 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
             decoded[channel.topic].append(msg)

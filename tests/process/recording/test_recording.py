@@ -1,7 +1,7 @@
 """The recorder writes every message of a run, and an independent reader decodes all of them.
 
 "Independent" = the mcap library's reader with mcap-ros2-support's decoder, and rosbags'
-rosbag2 reader: neither is the code path that wrote the bag (formation_ctrl.recording.bag_io).
+rosbag2 reader: neither is the code path that wrote the bag (formation_ctrl.recording.writer).
 The run is the synthetic stack peer (every stack topic, the stack's QoS, a known count); the
 recorder is started through scripts/record.sh.
 """
@@ -20,7 +20,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 
-from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.reader import open_bag
+from formation_ctrl.ros.interfaces import stack_topic_table
 
 from .conftest import ROBOTS, SCENARIO, start_synthetic, wait_for_file
 from .peers.synthetic_messages import step_messages
@@ -96,7 +97,7 @@ def test_every_message_of_a_run_is_recorded_and_decodes_with_an_independent_read
     assert report['closed_cleanly'] and report['topics'] == {
         t: published.get(t, 0) for t in report['topics']
     }
-    assert set(report['topics']) == set(bag_io.stack_topics(ROBOTS))
+    assert set(report['topics']) == set(stack_topic_table(ROBOTS))
     assert f'{sum(published.values())} messages in total' in stack.log('recorder')
 
 
@@ -108,11 +109,11 @@ def test_sigint_and_sigterm_close_the_bag_cleanly(stack, probe, recorder, sig):
     stack.signal('recorder', sig)
     assert stack.wait('recorder', 20) == 0, stack.log('recorder')
 
-    info = bag_io.open_bag(recorder.bag)  # opens directly: no repair needed
+    info = open_bag(recorder.bag)  # opens directly: no repair needed
     report = json.loads((recorder.bag / 'counts.json').read_text())
     assert report['closed_cleanly']
     assert report['topics'] == {t: info.topics[t].count for t in info.topics}
-    assert set(bag_io.stack_topics(ROBOTS)) <= set(info.topics)
+    assert set(stack_topic_table(ROBOTS)) <= set(info.topics)
     assert not [t for t in info.topics if t.startswith('/recorder/') or t == '/rosout']
     with Reader(recorder.bag) as bag:
         assert bag.message_count == info.message_count > 0

@@ -7,11 +7,16 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
-from formation_ctrl.recording import bag_io
+from formation_ctrl.recording.reader import BagMessage, read_messages
+from formation_ctrl.recording.types import MessageTypes, stamp_ns
+from formation_ctrl.recording.writer import BagWriter
+from formation_ctrl.ros.interfaces import stack_topic_table
 
 from ..conftest import SCRIPTS
 from .conftest import ROBOTS, SCENARIO, start_synthetic, wait_for_file
@@ -30,25 +35,23 @@ def wire_bytes(msg: object) -> bytes:
     return data + bytes(-len(data) % 4)
 
 
-def write_bag(path: Path, steps: int) -> dict[str, list[bag_io.BagMessage]]:
+def write_bag(path: Path, steps: int) -> dict[str, list[BagMessage]]:
     """A bag of ``steps`` synthetic steps written with BagWriter; returns its messages by topic.
 
     Log times: the header stamp (or the clock value), and t_k for the header-less Twist.
     """
-    types = bag_io.MessageTypes()
-    writer = bag_io.BagWriter(path, types)
-    type_names = {}
-    for topic, msg_type in topics(ROBOTS).items():
-        type_names[topic] = f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
-        writer.add_topic(topic, type_names[topic], [bag_io.stack_qos(topic)])
-    for k in range(steps):
-        for topic, msg in step_messages(ROBOTS, k, PERIOD_NS, perturb_step=steps // 2):
-            data = wire_bytes(msg)
-            stamped = types.has_stamp(type_names[topic])
-            writer.write(topic, data, bag_io.stamp_ns(data) if stamped else k * PERIOD_NS, 0)
-    writer.close()
-    by_topic: dict[str, list[bag_io.BagMessage]] = defaultdict(list)
-    for message in bag_io.read_messages(path):
+    types = MessageTypes()
+    table = stack_topic_table(ROBOTS)
+    with BagWriter(path, types) as writer:
+        for topic, spec in table.items():
+            writer.add_topic(topic, spec.type_name, [spec.qos])
+        for k in range(steps):
+            for topic, msg in step_messages(ROBOTS, k, PERIOD_NS, perturb_step=steps // 2):
+                data = wire_bytes(msg)
+                stamped = types.has_stamp(table[topic].type_name)
+                writer.write(topic, data, stamp_ns(data) if stamped else k * PERIOD_NS, 0)
+    by_topic: dict[str, list[BagMessage]] = defaultdict(list)
+    for message in read_messages(path):
         by_topic[message.topic].append(message)
     return by_topic
 
@@ -147,7 +150,7 @@ def test_a_recorded_run_replays_as_the_bytes_the_stack_published(stack, probe, r
     stack.signal('synthetic', signal.SIGINT)
     stack.wait('synthetic', 30)
     recorded: dict[str, list[bytes]] = defaultdict(list)
-    for message in bag_io.read_messages(recorder.bag):
+    for message in read_messages(recorder.bag):
         recorded[message.topic].append(message.data)
     received = collect_raw(probe, list(published))
     stack.start(
@@ -169,3 +172,38 @@ def test_a_recorded_run_replays_as_the_bytes_the_stack_published(stack, probe, r
     assert stack.wait('replay', 30) == 0
     for name in published:
         assert [d for _, d in received[name]] == recorded[name], name
+
+
+def set_parameters(probe, *params: Parameter) -> list:
+    request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
+    return probe.call(SetParameters, '/replayer/set_parameters', request).results
+
+
+def test_a_playing_replay_takes_a_new_rate_and_loop_and_refuses_a_read_only_change(
+    stack, probe, tmp_path
+):
+    steps = 120
+    recorded = write_bag(tmp_path / 'bag', steps)['/robot1/odom']
+    received = collect_raw(probe, ['/robot1/odom'])['/robot1/odom']
+    stack.start(
+        'replay',
+        [
+            str(SCRIPTS / 'replay.sh'),
+            str(tmp_path / 'bag'),
+            *('--topics', '/robot1/odom', '--rate', '0.01', '--loop'),
+            *('--wait-for-subscribers', '1'),
+        ],
+    )
+    # At rate 0.01 one pass takes 60 s: the changes below reach a replay that is playing.
+    probe.wait_for(lambda: len(received) >= 2, 60, f'the replay to play\n{stack.logs()}')
+    (refused,) = set_parameters(probe, Parameter('clock_rate', value=50.0))
+    assert not refused.successful and 'read-only' in refused.reason
+    rate, loop = set_parameters(
+        probe, Parameter('rate', value=0.0), Parameter('loop', value=False)
+    )
+    assert rate.successful and loop.successful
+    assert stack.wait('replay', 30) == 0, stack.log('replay')
+    probe.wait_for(lambda: len(received) >= steps, 30, f'the rest of the pass\n{stack.logs()}')
+    assert [data for _, data in received] == [m.data for m in recorded]
+    assert f'replay: done, {steps} messages' in stack.log('replay')  # no second pass
+    assert 'rate 0.01 -> 0' in stack.log('replay')

@@ -40,7 +40,8 @@ from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.paths import repository_root
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import Scenario, load_scenario
-from formation_ctrl.recording.bag_io import code_version, open_bag
+from formation_ctrl.recording.provenance import code_version
+from formation_ctrl.recording.reader import open_bag
 
 ROOT = repository_root()
 CASES = (

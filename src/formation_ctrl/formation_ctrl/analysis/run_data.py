@@ -34,8 +34,8 @@ from formation_ctrl.core.paths import repository_root
 from formation_ctrl.core.reference import RunResult
 from formation_ctrl.core.scenario import Scenario, load_scenario, parse_scenario
 from formation_ctrl.core.timebase import step_time
-from formation_ctrl.recording import bag_io
 from formation_ctrl.recording.errors import BagError
+from formation_ctrl.recording.reader import BagInfo, MessageDecoder, open_bag, read_messages
 
 __all__ = [
     'PerturbationMark',
@@ -172,7 +172,7 @@ def from_run_result(result: RunResult, scenario: Scenario | None, source: str = 
     )
 
 
-def scenario_of_bag(info: bag_io.BagInfo) -> Scenario | None:
+def scenario_of_bag(info: BagInfo) -> Scenario | None:
     """The scenario stored in a bag (its scenario.yaml copy, else custom_data), or None."""
     copy = info.mcap_path.parent / 'scenario.yaml'
     if copy.is_file():
@@ -208,11 +208,11 @@ def from_bag(
 ) -> RunData:
     """RunData of a recorded run (see the module docstring); ``scenario`` defaults to the one
     stored in the bag. Raises :class:`BagError` if the bag has no tracking errors."""
-    info = bag_io.open_bag(path)
+    info = open_bag(path)
     if scenario is None:
         scenario = scenario_of_bag(info)
     ids = _robot_ids(info, scenario)
-    decoder = bag_io.MessageDecoder(info)
+    decoder = MessageDecoder(info)
     wanted = ['/perturbations'] + [
         f'/robot{i}/{name}'
         for i in ids
@@ -223,7 +223,7 @@ def from_bag(
     events = []
     report = _Reporter(progress)
     total = sum(info.topics[w].count for w in wanted)
-    for n, msg in enumerate(bag_io.read_messages(info, wanted)):
+    for n, msg in enumerate(read_messages(info, wanted)):
         report(f'reading {info.path}: {n} of {total} messages')
         decoded = decoder.decode(msg.data, msg.type_name)
         stamp = decoded.header.stamp.sec * 1_000_000_000 + decoded.header.stamp.nanosec
@@ -300,7 +300,7 @@ def from_bag(
     )
 
 
-def _robot_ids(info: bag_io.BagInfo, scenario: Scenario | None) -> tuple[int, ...]:
+def _robot_ids(info: BagInfo, scenario: Scenario | None) -> tuple[int, ...]:
     if scenario is not None:
         return tuple(scenario.robot_ids)
     ids = info.custom_data.get('robot_ids')

@@ -6,7 +6,7 @@ Usage::
     python -m formation_ctrl.cli.bag_cli info BAG [--json]
 
 ``repair`` makes a bag whose recorder was killed open again (see
-:func:`formation_ctrl.recording.bag_io.repair_bag`) and prints what it recovered; exit status 0 on
+:func:`formation_ctrl.recording.repair.repair_bag`) and prints what it recovered; exit status 0 on
 success (also when the bag was already complete), 1 if the bag cannot be repaired.
 ``info`` prints the topics, types, counts, time range and custom data of a complete bag.
 """
@@ -18,8 +18,9 @@ import json
 import sys
 from collections.abc import Sequence
 
-from formation_ctrl.recording.bag_io import open_bag, repair_bag
 from formation_ctrl.recording.errors import BagError
+from formation_ctrl.recording.reader import open_bag
+from formation_ctrl.recording.repair import repair_bag
 
 
 def _repair(args: argparse.Namespace) -> int:
@@ -69,7 +70,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog='python -m formation_ctrl.cli.bag_cli', description='Repair or describe a bag.'
     )
     sub = parser.add_subparsers(dest='command', required=True)
-    repair = sub.add_parser('repair', help='make a bag of a killed recorder open again')
+    repair = sub.add_parser(
+        'repair',
+        help='make a bag of a killed recorder open again',
+        description='Make a bag whose recorder was killed (SIGKILL, power loss) open again: '
+        'copy every complete MCAP chunk into a new, indexed MCAP file (the old file is kept as '
+        '<file>.truncated) and rewrite metadata.yaml and counts.json. A complete bag is left '
+        'alone.',
+        epilog='Exit status 0 when the bag opens afterwards, 1 if nothing could be recovered. '
+        'See docs/recording.md.',
+    )
     repair.add_argument('bag', help='bag directory (or its MCAP file)')
     repair.add_argument('--no-backup', action='store_true', help='do not keep the old file')
     repair.add_argument('--force', action='store_true', help='rewrite even a complete bag')

@@ -1,20 +1,23 @@
-"""Replayer node: republishes a recorded bag into a live ROS graph, byte for byte.
+"""Replayer node (/replayer): republishes a recorded bag into a live ROS graph, byte for byte.
 
 Every message is published from its recorded serialized bytes (no deserialization) on a
 publisher of the recorded type, in log-time order (messages with equal log times in the order
 they were written), with the original spacing of log times divided by ``rate`` (``rate: 0``
-publishes as fast as possible). ``topics`` limits the replay to some topics, ``start_offset``
-skips the first seconds of the bag, ``loop`` starts again at the end. With ``clock`` the node
-publishes /clock (rosgraph_msgs/Clock) from the log times: before every message whose log time
-is later than the last clock value, and every 1/``clock_rate`` seconds of replay in between;
-the recorded /clock topic is then not replayed.
+publishes as fast as possible; see :class:`formation_ctrl.recording.timing.Pacing`).
+``topics`` limits the replay to some topics, ``start_offset`` skips the first seconds of the
+bag, ``loop`` starts again at the end. With ``clock`` the node publishes /clock
+(rosgraph_msgs/Clock) from the log times: before every message whose log time is later than the
+last clock value, and every 1/``clock_rate`` seconds of replay in between; the recorded /clock
+topic is then not replayed. ``rate`` and ``loop`` can be changed while the bag plays.
 
-QoS: what the recording says the publishers offered (the stack's STACK_QOS, /clock CLOCK_QOS)
-or STACK_QOS if the bag does not say. Start: after every publisher has matched
+QoS: the first profile the recording says the publishers offered, else the stack's table
+(:mod:`formation_ctrl.ros.interfaces`). Start: after every publisher has matched
 ``wait_for_subscribers`` subscribers, or after ``wait_timeout`` seconds (then with a warning);
-the default ``wait_for_subscribers: 0`` starts at once. At the end the node waits (at most 5 s)
-until reliable subscribers have acknowledged everything, then exits with status 0. Progress goes
-to stderr every ``progress_period`` seconds.
+the default ``wait_for_subscribers: 0`` starts at once. The replay runs in slices on a
+steady-clock timer (each publishes what is due, at most :data:`SLICE` seconds of work), so the
+node serves its parameter services and signals while it plays. At the end it waits (at most
+:data:`ACK_TIMEOUT` s) until reliable subscribers have acknowledged everything, then finishes
+with exit code 0. Progress goes to stderr every ``progress_period`` seconds.
 """
 
 from __future__ import annotations
@@ -22,106 +25,136 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from formation_ctrl.core.errors import FormationError
-from formation_ctrl.recording import bag_io
 from formation_ctrl.recording.errors import BagError
-from formation_ctrl.recording.recorder_node import import_message_type
-from formation_ctrl.ros.qos import CLOCK_QOS, STACK_QOS
+from formation_ctrl.recording.reader import BagInfo, BagMessage, BagTopic, open_bag, read_messages
+from formation_ctrl.recording.timing import Pacing
+from formation_ctrl.ros.convert import import_message_type, time_msg
+from formation_ctrl.ros.interfaces import CLOCK, STACK, topic_of
+from formation_ctrl.ros.params import Param, load_parameters, on_change
+from formation_ctrl.ros.qos import profile
+from formation_ctrl.ros.runner import EXIT_OK, StackNode, run
 
-#: Longest sleep between checks for a stop request [s].
-_SLICE = 0.05
+#: Period of the replay timer [s]: a message is published at most this late.
+TICK = 0.005
+#: Longest work of one timer callback [s]; the executor serves other work in between.
+SLICE = 0.05
+#: Longest wait at the end for reliable subscribers to acknowledge everything [s].
+ACK_TIMEOUT = 5.0
 
 
-def _qos(topic: bag_io.BagTopic) -> QoSProfile:
-    """The first recorded offered profile of a topic, else the stack's profile."""
+@dataclass(frozen=True)
+class ReplayParams:
+    """The node's parameters (see :data:`PARAMETERS`)."""
+
+    bag: str
+    rate: float
+    loop: bool
+    topics: tuple[str, ...]
+    start_offset: float
+    clock: bool
+    clock_rate: float
+    wait_for_subscribers: int
+    wait_timeout: float
+    progress_period: float
+
+
+def _nonempty(value: str) -> str | None:
+    return None if value else 'is empty: give the bag (replay.sh BAG, or -p bag:=DIR)'
+
+
+_LONG = 1e9
+PARAMETERS = (
+    Param('bag', '', 'bag directory or MCAP file', check=_nonempty),
+    Param(
+        'rate',
+        1.0,
+        'replay speed factor; 0 = as fast as possible',
+        low=0.0,
+        high=1e6,
+        read_only=False,
+    ),
+    Param('loop', False, 'start again at the end', read_only=False),
+    Param('topics', [''], 'replay only these topics (empty strings are ignored; none: all)'),
+    Param(
+        'start_offset', 0.0, 'skip this much of the bag from its start [s]', low=0.0, high=_LONG
+    ),
+    Param('clock', False, 'publish /clock from the log times'),
+    Param(
+        'clock_rate', 100.0, '/clock publications per second of replay [Hz]', low=1e-3, high=1e4
+    ),
+    Param('wait_for_subscribers', 0, 'start once each topic has this many', low=0, high=1 << 20),
+    Param(
+        'wait_timeout', 10.0, 'start anyway after this long [s]; 0 = never', low=0.0, high=_LONG
+    ),
+    Param('progress_period', 1.0, 'progress report period [s]; 0 = none', low=0.0, high=_LONG),
+)
+
+
+def _recorded_profile(topic: BagTopic) -> QoSProfile:
+    """The first recorded offered profile of a topic, else the stack table's (else STACK)."""
+    known = topic_of(topic.name)
+    fallback = profile(known.qos if known is not None else STACK)
     if not topic.offered_qos:
-        return CLOCK_QOS if topic.name == '/clock' else STACK_QOS
-    spec = topic.offered_qos[0]
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if spec.history == 'keep_all' else HistoryPolicy.KEEP_LAST,
-        depth=max(1, spec.depth),
-        reliability=(
-            ReliabilityPolicy.BEST_EFFORT
-            if spec.reliability == 'best_effort'
-            else ReliabilityPolicy.RELIABLE
-        ),
-        durability=(
-            DurabilityPolicy.TRANSIENT_LOCAL
-            if spec.durability == 'transient_local'
-            else DurabilityPolicy.VOLATILE
-        ),
-    )
+        return fallback
+    try:
+        return profile(topic.offered_qos[0])
+    except KeyError:  # a policy rclpy has no name for (recorded by another tool)
+        return fallback
 
 
-def _clock_message(ns: int) -> ClockMsg:
-    msg = ClockMsg()
-    msg.clock.sec = ns // 1_000_000_000
-    msg.clock.nanosec = ns % 1_000_000_000
-    return msg
-
-
-class Replayer(Node):
+class Replayer(StackNode):
     """Replays one bag (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('replayer', **kwargs)
-        p = self.declare_parameter
-        p('bag', '', _describe('bag directory or MCAP file'))
-        p('rate', 1.0, _describe('replay speed factor; 0 = as fast as possible'))
-        p('loop', False, _describe('start again at the end'))
-        p('topics', Parameter.Type.STRING_ARRAY, _describe('replay only these topics'))
-        p('start_offset', 0.0, _describe('skip this much of the bag from its start [s]'))
-        p('clock', False, _describe('publish /clock from the log times'))
-        p('clock_rate', 100.0, _describe('/clock publications per second of replay [Hz]'))
-        p('wait_for_subscribers', 0, _describe('start once each topic has this many'))
-        p('wait_timeout', 10.0, _describe('start anyway after this long [s]; 0 = never'))
-        p('progress_period', 1.0, _describe('progress report period [s]; 0 = none'))
-
-        self.info = bag_io.open_bag(Path(self._value('bag')))
-        self.rate = float(self._value('rate'))
-        if self.rate < 0:
-            raise BagError(f'rate must be >= 0, not {self.rate}')
-        self.clock = bool(self._value('clock'))
+        self.params = load_parameters(self, PARAMETERS, ReplayParams)
+        self.info: BagInfo = open_bag(Path(self.params.bag))
         self.selected = self._selected_topics()
         self.publishers_by_topic = {
             name: self.create_publisher(
                 import_message_type(self.info.topics[name].type_name),
                 name,
-                _qos(self.info.topics[name]),
+                _recorded_profile(self.info.topics[name]),
             )
             for name in self.selected
         }
         self.clock_publisher = (
-            self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) if self.clock else None
+            self.create_publisher(ClockMsg, CLOCK.name, profile(CLOCK))
+            if self.params.clock
+            else None
         )
         self.published = 0
-        self.started_at = time.monotonic()
+        self._created = time.monotonic()
+        self._messages: Iterator[BagMessage] = iter(())
+        self._next: BagMessage | None = None
+        self._pacing = Pacing(self.params.rate, 0.0, 0)
+        self._last_log = 0
+        self._last_clock: int | None = None
+        self._next_clock = 0.0
+        self._next_report = float('inf')
+        self._passed = 0
+        self._ack_deadline = 0.0
+        self._phase: Callable[[float], None] = self._wait_phase
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.start_timer = self.create_timer(0.02, self.start_callback, clock=steady)
-
-    def _value(self, name: str) -> Any:
-        return self.get_parameter(name).value
+        tick = min(TICK, 1.0 / self.params.clock_rate) if self.params.clock else TICK
+        self._timer = self.create_timer(tick, self.tick_callback, clock=steady)
+        on_change(self, PARAMETERS, lambda: self.params, self._apply)
 
     def _selected_topics(self) -> list[str]:
-        try:
-            wanted = [str(t) for t in self._value('topics')]
-        except ParameterUninitializedException:
-            wanted = []
+        wanted = [t for t in self.params.topics if t]
         missing = [t for t in wanted if t not in self.info.topics]
         if missing:
             raise BagError(
@@ -129,81 +162,99 @@ class Replayer(Node):
                 f'it has {", ".join(sorted(self.info.topics))}'
             )
         names = wanted or sorted(self.info.topics)
-        if self.clock:
-            names = [n for n in names if n != '/clock']
+        if self.params.clock:
+            names = [n for n in names if n != CLOCK.name]
         return names
 
-    def start_callback(self) -> None:
-        """Wait for subscribers (or the timeout), then replay; exit when done."""
-        need = int(self._value('wait_for_subscribers'))
-        timeout = float(self._value('wait_timeout'))
-        waited = time.monotonic() - self.started_at
+    def _replay_publishers(self) -> list[Publisher]:
         publishers = list(self.publishers_by_topic.values())
         if self.clock_publisher is not None:
             publishers.append(self.clock_publisher)
-        matched = all(p.get_subscription_count() >= need for p in publishers)
-        if not matched and (timeout <= 0 or waited < timeout):
+        return publishers
+
+    def _apply(self, params: ReplayParams) -> None:
+        """A run-time change of ``rate`` or ``loop`` (the others are read-only)."""
+        if params.rate != self.params.rate:
+            self._pacing = self._pacing.at_rate(params.rate, time.monotonic(), self._last_log)
+            self.get_logger().info(f'rate {self.params.rate:g} -> {params.rate:g}')
+        self.params = params
+
+    def tick_callback(self) -> None:
+        self._phase(time.monotonic())
+
+    # --- phases: wait for subscribers, play (in slices), wait for acknowledgements ---
+
+    def _wait_phase(self, now: float) -> None:
+        need = self.params.wait_for_subscribers
+        timeout = self.params.wait_timeout
+        matched = all(p.get_subscription_count() >= need for p in self._replay_publishers())
+        if not matched and (timeout <= 0 or now - self._created < timeout):
             return
         if not matched:
             self.get_logger().warning(
                 f'starting after {timeout} s although not every topic has {need} subscribers'
             )
-        self.destroy_timer(self.start_timer)
-        self.play()
-        deadline = time.monotonic() + 5.0
-        for publisher in publishers:
-            left = max(0.0, deadline - time.monotonic())
-            publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
-        print(f'replay: done, {self.published} messages', file=sys.stderr, flush=True)
-        raise SystemExit(0)
+        self._start_pass(now)
 
-    def play(self) -> None:
-        """Publish the bag (once, or again and again with ``loop``) until done or shut down."""
-        offset_ns = int(round(float(self._value('start_offset')) * 1e9))
-        start_ns = self.info.start_ns + offset_ns
-        while self.context.ok():
-            self._play_once(start_ns)
-            if not self._value('loop'):
-                return
+    def _start_pass(self, now: float) -> None:
+        start_ns = self.info.start_ns + int(round(self.params.start_offset * 1e9))
+        self._messages = read_messages(self.info, self.selected, start_ns=start_ns)
+        self._next = next(self._messages, None)
+        first = self._next.log_time if self._next is not None else start_ns
+        self._pacing = Pacing(self.params.rate, now, first)
+        self._last_log = first
+        self._last_clock = None
+        self._next_clock = now
+        period = self.params.progress_period
+        self._next_report = now + period if period > 0 else float('inf')
+        self._passed = 0
+        self._phase = self._play_phase
 
-    def _play_once(self, start_ns: int) -> None:
-        wall0 = time.monotonic()
-        period = float(self._value('progress_period'))
-        next_report = wall0 + period if period > 0 else float('inf')
-        clock_step = 1.0 / float(self._value('clock_rate'))
-        last_clock: int | None = None
-        log0: int | None = None
-        for msg in bag_io.read_messages(self.info, self.selected, start_ns=start_ns):
-            if log0 is None:
-                log0 = msg.log_time
-            if self.rate > 0:
-                due = wall0 + (msg.log_time - log0) * 1e-9 / self.rate
-                while True:
-                    now = time.monotonic()
-                    if not self.context.ok():
-                        return
-                    if now >= due:
-                        break
-                    if self.clock_publisher is not None:
-                        replay_ns = log0 + int((now - wall0) * self.rate * 1e9)
-                        if last_clock is None or replay_ns > last_clock:
-                            self.clock_publisher.publish(_clock_message(replay_ns))
-                            last_clock = replay_ns
-                        time.sleep(min(_SLICE, clock_step, due - now))
-                    else:
-                        time.sleep(min(_SLICE, due - now))
-            elif not self.context.ok():
-                return
-            if self.clock_publisher is not None and (
-                last_clock is None or msg.log_time > last_clock
-            ):
-                self.clock_publisher.publish(_clock_message(msg.log_time))
-                last_clock = msg.log_time
+    def _play_phase(self, now: float) -> None:
+        """Publish every message that is due, for at most SLICE seconds; /clock in between."""
+        end = now + SLICE
+        while self._next is not None:
+            msg = self._next
+            if self._pacing.due(msg.log_time) > now:
+                break
+            self._publish_clock(msg.log_time)
             self.publishers_by_topic[msg.topic].publish(msg.data)
             self.published += 1
-            if time.monotonic() >= next_report:
-                next_report += period
+            self._passed += 1
+            self._last_log = msg.log_time
+            self._next = next(self._messages, None)
+            now = time.monotonic()
+            if now >= self._next_report:
+                self._next_report += self.params.progress_period
                 self._report(msg.log_time)
+            if now >= end:
+                return
+        if self._next is not None:
+            if self.clock_publisher is not None and now >= self._next_clock:
+                self._publish_clock(self._pacing.position(now))
+                self._next_clock = now + 1.0 / self.params.clock_rate
+            return
+        if self.params.loop and self._passed:
+            self._start_pass(now)
+            return
+        self._ack_deadline = now + ACK_TIMEOUT
+        self._phase = self._ack_phase
+
+    def _ack_phase(self, now: float) -> None:
+        acked = all(p.wait_for_all_acked(Duration()) for p in self._replay_publishers())
+        if acked or now >= self._ack_deadline:
+            print(f'replay: done, {self.published} messages', file=sys.stderr, flush=True)
+            self.destroy_timer(self._timer)
+            self.finish(EXIT_OK)
+
+    # --- output ---
+
+    def _publish_clock(self, log_ns: int) -> None:
+        if self.clock_publisher is None:
+            return
+        if self._last_clock is None or log_ns > self._last_clock:
+            self.clock_publisher.publish(ClockMsg(clock=time_msg(log_ns)))
+            self._last_clock = log_ns
 
     def _report(self, log_time: int) -> None:
         done = (log_time - self.info.start_ns) * 1e-9
@@ -215,31 +266,34 @@ class Replayer(Node):
         )
 
 
-def _describe(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text)
-
-
 def _cli_overrides(argv: list[str]) -> list[Parameter]:
     """Parameters from the command line of scripts/replay.sh (see ``--help``)."""
     parser = argparse.ArgumentParser(
         prog='replay.sh',
-        description='Republish a recorded bag with its original timing (serialized bytes).',
+        description='Republish a recorded bag into the live ROS graph from the serialized '
+        'bytes, with the original timing. ROS parameters can also be given with --ros-args '
+        '-p name:=value.',
+        epilog='See docs/recording.md.',
     )
     parser.add_argument('bag', nargs='?', help='bag directory (or MCAP file)')
     parser.add_argument('--rate', type=float, help='speed factor (default 1; 0 = no waiting)')
-    parser.add_argument('--loop', action='store_true', help='replay again and again')
+    parser.add_argument('--loop', action='store_true', help='start again at the end')
     parser.add_argument('--topics', nargs='+', help='replay only these topics')
     parser.add_argument('--start-offset', type=float, help='skip the first S seconds')
-    parser.add_argument('--clock', action='store_true', help='publish /clock from log times')
+    parser.add_argument(
+        '--clock',
+        action='store_true',
+        help='publish /clock from log times (the recorded one is dropped)',
+    )
     parser.add_argument('--clock-rate', type=float, help='/clock rate [Hz] (default 100)')
     parser.add_argument(
         '--wait-for-subscribers',
         type=int,
         metavar='N',
-        help='start once every topic has N subscribers (default 0: at once)',
+        help='start once every topic has N subscribers (default 0: at once) ...',
     )
     parser.add_argument(
-        '--wait-timeout', type=float, metavar='S', help='start anyway after S s (default 10)'
+        '--wait-timeout', type=float, metavar='S', help='... or after S s (default 10)'
     )
     parser.add_argument('--quiet', action='store_true', help='no progress reports')
     args = parser.parse_args(argv)
@@ -260,26 +314,10 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
     return overrides
 
 
-def main(args: list[str] | None = None) -> None:
+def main(args: list[str] | None = None) -> NoReturn:
     argv = list(sys.argv if args is None else args)
     overrides = _cli_overrides(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
-    try:
-        node = Replayer(parameter_overrides=overrides)
-    except FormationError as exc:
-        print(f'replay: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    # Shut our own executor down before destroy_node (see controller_node.main).
-    executor = SingleThreadedExecutor()
-    try:
-        rclpy.spin(node, executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
+    sys.exit(run([lambda: Replayer(parameter_overrides=overrides)], prog='replay', args=argv))
 
 
 if __name__ == '__main__':

@@ -9,11 +9,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
+from formation_ctrl.ros.convert import import_message_type, time_msg
+from formation_ctrl.ros.interfaces import stack_topic_table
 from formation_msgs.msg import (
     ControllerStatus,
     PerturbationEvent,
@@ -22,29 +23,13 @@ from formation_msgs.msg import (
     VirtualCenter,
 )
 
-TYPES: dict[str, Any] = {
-    'clock': Clock,
-    'virtual_center': VirtualCenter,
-    'perturbations': PerturbationEvent,
-    'odom': Odometry,
-    'cmd_vel': Twist,
-    'step_cmd': StepCommand,
-    'tracking_error': TrackingError,
-    'status': ControllerStatus,
-}
-
 
 def topics(robot_ids: tuple[int, ...]) -> dict[str, Any]:
-    """Topic -> message class of a stack with these robots."""
-    out = {'/clock': Clock, '/virtual_center': VirtualCenter, '/perturbations': PerturbationEvent}
-    for i in robot_ids:
-        for name in ('odom', 'cmd_vel', 'step_cmd', 'tracking_error', 'status'):
-            out[f'/robot{i}/{name}'] = TYPES[name]
-    return out
-
-
-def stamp(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    """Topic -> message class of a stack with these robots (formation_ctrl.ros.interfaces)."""
+    return {
+        name: import_message_type(topic.type_name)
+        for name, topic in stack_topic_table(robot_ids).items()
+    }
 
 
 def step_messages(
@@ -57,14 +42,14 @@ def step_messages(
     """``[(topic, message), ...]`` of step k, in publishing order."""
     t_ns = k * period_ns if wall_stamp_ns is None else wall_stamp_ns
     t = t_ns * 1e-9
-    out: list[tuple[str, Any]] = [('/clock', Clock(clock=stamp(t_ns)))]
+    out: list[tuple[str, Any]] = [('/clock', Clock(clock=time_msg(t_ns)))]
     vc = VirtualCenter(step=k, x=0.4 * t, y=0.5, theta=0.0, dx=0.4)
-    vc.header.stamp = stamp(t_ns)
+    vc.header.stamp = time_msg(t_ns)
     vc.header.frame_id = 'world'
     out.append(('/virtual_center', vc))
     for i in robot_ids:
         odom = Odometry()
-        odom.header.stamp = stamp(t_ns)
+        odom.header.stamp = time_msg(t_ns)
         odom.header.frame_id = 'world'
         odom.child_frame_id = f'robot{i}/base_link'
         odom.pose.pose.position.x = i + 0.01 * k
@@ -74,7 +59,7 @@ def step_messages(
         odom.pose.pose.orientation.w = math.cos(heading / 2)
         out.append((f'/robot{i}/odom', odom))
         err = TrackingError(robot_id=i, step=k, ex=0.1 / (k + 1), ey=-0.2 / (k + i), theta_e=0.01)
-        err.header.stamp = stamp(t_ns)
+        err.header.stamp = time_msg(t_ns)
         err.header.frame_id = 'world'
         out.append((f'/robot{i}/tracking_error', err))
         status = ControllerStatus(
@@ -87,11 +72,11 @@ def step_messages(
             lyapunov_share=1.0 / (k + 1),
             saturated=k % 7 == 0,
         )
-        status.header.stamp = stamp(t_ns)
+        status.header.stamp = time_msg(t_ns)
         status.header.frame_id = 'world'
         out.append((f'/robot{i}/status', status))
         cmd = StepCommand(robot_id=i, step=k, v=status.v, omega=status.omega)
-        cmd.header.stamp = stamp(t_ns)
+        cmd.header.stamp = time_msg(t_ns)
         cmd.header.frame_id = f'robot{i}/base_link'
         out.append((f'/robot{i}/step_cmd', cmd))
         twist = Twist()
@@ -100,7 +85,7 @@ def step_messages(
         out.append((f'/robot{i}/cmd_vel', twist))
     if perturb_step is not None and k == perturb_step:
         event = PerturbationEvent(robot_id=robot_ids[0], step=k, dx=1.0, dy=-0.5, source='test')
-        event.header.stamp = stamp(t_ns)
+        event.header.stamp = time_msg(t_ns)
         event.header.frame_id = 'world'
         out.append(('/perturbations', event))
     return out

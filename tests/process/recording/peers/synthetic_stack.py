@@ -3,11 +3,12 @@
 usage: synthetic_stack.py --robots 1,2,3 --rate HZ --steps K [--period-ms P] [--wall-stamps]
                           [--wait-subscribers N] [--manifest FILE] [--perturb-step S]
 
-Publishers use the stack's QoS (formation_ctrl.ros.qos: STACK_QOS, /clock CLOCK_QOS). Before the
-first message the peer waits until every publisher has matched at least N subscribers (like the
-simulator's start-up gate). It then publishes one step (synthetic_messages.step_messages) per
-1/HZ seconds of wall time; K = 0 publishes until stopped. After K steps it writes the manifest
-(JSON: topic -> messages published) and keeps running until SIGINT/SIGTERM.
+Every topic of formation_ctrl.ros.interfaces.stack_topic_table, with the QoS the table gives it
+(as the stack's nodes publish them). Before the first message the peer waits until every
+publisher has matched at least N subscribers (like the simulator's start-up gate). It then
+publishes one step (synthetic_messages.step_messages) per 1/HZ seconds of wall time; K = 0
+publishes until stopped. After K steps it writes the manifest (JSON: topic -> messages
+published) and keeps running until SIGINT/SIGTERM (formation_ctrl.ros.runner).
 """
 
 from __future__ import annotations
@@ -18,33 +19,32 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
 
-from formation_ctrl.ros.qos import CLOCK_QOS, STACK_QOS
+from formation_ctrl.ros.interfaces import stack_topic_table
+from formation_ctrl.ros.qos import profile
+from formation_ctrl.ros.runner import StackNode, run
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic_messages import step_messages, topics  # noqa: E402
 
 
-class SyntheticStack(Node):
+class SyntheticStack(StackNode):
     def __init__(self, args: argparse.Namespace) -> None:
         super().__init__('synthetic_stack')
         self.args = args
         self.robot_ids = tuple(int(i) for i in args.robots.split(','))
         self.period_ns = int(round(args.period_ms * 1e6))
+        table = stack_topic_table(self.robot_ids)
         self.publishers_by_topic = {
-            topic: self.create_publisher(
-                msg_type, topic, CLOCK_QOS if topic == '/clock' else STACK_QOS
-            )
-            for topic, msg_type in topics(self.robot_ids).items()
+            name: self.create_publisher(msg_type, name, profile(table[name]))
+            for name, msg_type in topics(self.robot_ids).items()
         }
         self.counts = dict.fromkeys(self.publishers_by_topic, 0)
         self.k = 0
         self.started = False
-        self.done = False
+        self.done_publishing = False
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / args.rate, self.step_callback, clock=steady)
 
@@ -55,7 +55,7 @@ class SyntheticStack(Node):
         )
 
     def step_callback(self) -> None:
-        if self.done:
+        if self.done_publishing:
             return
         if not self.started:
             if not self.matched():
@@ -70,7 +70,7 @@ class SyntheticStack(Node):
             self.counts[topic] += 1
         self.k += 1
         if self.args.steps and self.k >= self.args.steps:
-            self.done = True
+            self.done_publishing = True
             if self.args.manifest:
                 tmp = Path(self.args.manifest + '.tmp')
                 tmp.write_text(json.dumps({'steps': self.k, 'counts': self.counts}))
@@ -78,7 +78,7 @@ class SyntheticStack(Node):
             self.get_logger().info(f'published {self.k} steps')
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument('--robots', default='1,2,3')
     parser.add_argument('--rate', type=float, default=100.0)
@@ -88,17 +88,9 @@ def main() -> None:
     parser.add_argument('--wait-subscribers', type=int, default=1)
     parser.add_argument('--manifest', default='')
     parser.add_argument('--perturb-step', type=int, default=None)
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(sys.argv)[1:])
-    rclpy.init()
-    node = SyntheticStack(args)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    args = parser.parse_args(remove_ros_args(sys.argv)[1:])
+    return run([lambda: SyntheticStack(args)], prog='synthetic_stack')
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
