@@ -20,9 +20,12 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 
+from formation_ctrl.recording import recorder_node, replay_node
 from formation_ctrl.recording.reader import open_bag
 from formation_ctrl.ros.interfaces import stack_topic_table
+from formation_ctrl.ros.params import table_markdown
 
+from ..conftest import ROOT, SCRIPTS
 from .conftest import ROBOTS, SCENARIO, start_synthetic, wait_for_file
 from .peers.synthetic_messages import step_messages
 
@@ -125,3 +128,27 @@ def test_the_recorder_refuses_to_overwrite_a_bag(stack, probe, recorder, tmp_pat
     stack.start('recorder', ['scripts/record.sh', '--all', '--output', str(recorder.bag)])
     assert stack.wait('recorder', 30) == 2
     assert 'already exists' in stack.log('recorder')
+
+
+@pytest.mark.parametrize(
+    ('argv', 'match'),
+    [
+        (['record.sh', '--all', '--ros-args', '-p', 'log_time:=wall'], 'log_time'),
+        (['record.sh', '--all', '--ros-args', '-p', 'flush_period:=0.0'], 'flush_period'),
+        (['record.sh', '--ros-args', '-p', 'name:=x'], 'nothing to record'),
+        (['replay.sh'], 'parameter bag'),
+        (['replay.sh', 'BAG', '--rate', '-1'], 'rate'),
+    ],
+)
+def test_a_bad_parameter_stops_the_recorder_or_the_replayer_with_exit_code_2(
+    stack, tmp_path, argv, match
+):
+    args = [str(tmp_path) if a == 'BAG' else a for a in argv[1:]]  # BAG: never opened
+    stack.start('node', [str(SCRIPTS / argv[0]), *args])
+    assert stack.wait('node', 30) == 2, stack.log('node')
+    assert match in stack.log('node')
+
+
+@pytest.mark.parametrize('node', [recorder_node, replay_node], ids=['recorder', 'replayer'])
+def test_the_recording_docs_show_the_current_parameter_table(node):
+    assert table_markdown(node.PARAMETERS) in (ROOT / 'docs' / 'recording.md').read_text()

@@ -107,8 +107,8 @@ PARAMETERS = (
     ),
     Param('flush_period', 0.25, 'longest time data stays in memory [s]', low=1e-3, high=_DAY),
     Param('compression', 'none', 'MCAP chunk compression: "none" or "lz4"'),
-    Param('chunk_size', 1 << 20, 'MCAP chunk size bound [bytes]', low=1, high=1 << 31),
-    Param('qos_depth', 1000, 'history depth of the recording subscriptions', low=1, high=1 << 24),
+    Param('chunk_size', 1 << 20, 'MCAP chunk size bound [bytes]', low=1, high=1e9),
+    Param('qos_depth', 1000, 'history depth of the recording subscriptions', low=1, high=1e6),
     Param('report_period', 1.0, 'period of /recorder/counts [s]', low=1e-3, high=_DAY),
     Param(
         'drain_quiet',

@@ -95,7 +95,7 @@ PARAMETERS = (
     Param(
         'clock_rate', 100.0, '/clock publications per second of replay [Hz]', low=1e-3, high=1e4
     ),
-    Param('wait_for_subscribers', 0, 'start once each topic has this many', low=0, high=1 << 20),
+    Param('wait_for_subscribers', 0, 'start once each topic has this many', low=0, high=1000),
     Param(
         'wait_timeout', 10.0, 'start anyway after this long [s]; 0 = never', low=0.0, high=_LONG
     ),
