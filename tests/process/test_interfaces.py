@@ -1,6 +1,7 @@
 """The workspace is real: our interfaces cross process boundaries through rclpy and DDS."""
 
 import math
+import subprocess
 
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -9,7 +10,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
 from formation_msgs.srv import Perturb
 
-from .conftest import PEERS
+from .conftest import PEERS, ROOT, SCRIPTS, Stack
 
 
 def tracking_error(k: int) -> TrackingError:
@@ -98,3 +99,65 @@ def test_the_perturb_service_is_callable_across_processes(stack, probe):
     rejected = probe.call(Perturb, '/perturb', Perturb.Request(robot_id=9, dx=1.0))
     assert not rejected.success
     assert '9' in rejected.message
+
+
+def perturb_sh(stack: Stack, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(SCRIPTS / 'perturb.sh'), *args],
+        env=stack.env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_the_perturb_client_prints_the_reply_and_exits_0_if_applied_and_1_if_rejected(
+    stack, probe
+):
+    stack.python('peer', PEERS / 'interface_peer.py', 'std_msgs/msg/Empty', '/in', '/out')
+    probe.call(Perturb, '/perturb', Perturb.Request(robot_id=1))  # the peer is up
+    ok = perturb_sh(stack, '2', '1.0', '-0.5', '0.25')
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert "success=True message='robot 2 displaced'" in ok.stdout
+    assert 'pose x=1.000000 y=-0.500000 theta=0.250000' in ok.stdout
+    rejected = perturb_sh(stack, '9', '1.0', '0')
+    assert rejected.returncode == 1, rejected.stdout + rejected.stderr
+    assert "success=False message='unknown robot 9'" in rejected.stdout
+
+
+def test_the_perturb_client_finds_the_service_in_a_pushed_stack_namespace(stack, probe):
+    stack.python(
+        'peer',
+        PEERS / 'interface_peer.py',
+        'std_msgs/msg/Empty',
+        '/in',
+        '/out',
+        '--ros-args',
+        '-r',
+        '__ns:=/fleet',
+    )
+    probe.call(Perturb, '/fleet/perturb', Perturb.Request(robot_id=1))
+    ok = perturb_sh(stack, '3', '0.5', '0', '--ros-args', '-r', '__ns:=/fleet')
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert 'pose x=0.500000' in ok.stdout
+
+
+def test_the_perturb_client_exits_3_when_no_service_answers_in_time(stack):
+    missing = perturb_sh(stack, '1', '0.1', '0', '--timeout', '0.5')
+    assert missing.returncode == 3, missing.stdout + missing.stderr
+    assert 'perturb: no /perturb service within 0.5 s' in missing.stderr
+
+
+@pytest.mark.parametrize(
+    ('args', 'fragment'),
+    [
+        (('-1', '0', '0'), 'ROBOT=-1 must be a robot id'),
+        (('x', '0', '0'), "invalid int value: 'x'"),
+        (('1', '0'), 'the following arguments are required: dy'),
+    ],
+)
+def test_the_perturb_client_exits_2_on_bad_arguments_naming_them(stack, args, fragment):
+    bad = perturb_sh(stack, *args)
+    assert bad.returncode == 2, bad.stdout + bad.stderr
+    assert fragment in bad.stderr
