@@ -9,17 +9,20 @@ services, never on fixed sleeps.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import os
-import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from formation_ctrl.launch.groups import group_alive, spawn, stop_groups
+from formation_ctrl.launch.spec import ProcessSpec
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = ROOT / 'scripts'
@@ -42,7 +45,11 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 class Stack:
-    """Processes of one test, each in its own process group, with logs under tmp_path."""
+    """Processes of one test, each in its own process group, with logs under tmp_path.
+
+    Process groups, the stop (SIGINT, then SIGKILL after a grace period) and the survivor
+    check are the launcher's (formation_ctrl.launch.groups).
+    """
 
     def __init__(self, tmp_path: Path, domain_id: int) -> None:
         self.tmp_path = tmp_path
@@ -55,21 +62,19 @@ class Stack:
         )
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
+    def launch(self, processes: Iterable[ProcessSpec]) -> None:
+        """Start processes of a stack description (formation_ctrl.launch.spec.processes) in
+        their order; each one's output goes to `<tmp_path>/<name>.log`."""
+        for process in processes:
+            log = self.tmp_path / f'{process.name}.log'
+            self.procs[process.name] = spawn(
+                dataclasses.replace(process, log=log), env=self.env, cwd=ROOT
+            )
+
     def start(self, name: str, argv: list[str], **env: str) -> subprocess.Popen[bytes]:
         """Start `argv` as process `name`; its output goes to `<tmp_path>/<name>.log`."""
-        log = open(self.tmp_path / f'{name}.log', 'wb')  # noqa: SIM115 (closed by the OS)
-        proc = subprocess.Popen(
-            argv,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env={**self.env, **env},
-            cwd=ROOT,
-            start_new_session=True,
-        )
-        log.close()
-        self.procs[name] = proc
-        return proc
+        self.launch([ProcessSpec(name, name, tuple(argv), tuple(env.items()))])
+        return self.procs[name]
 
     def python(self, name: str, script: Path | str, *args: str, **env: str) -> Any:
         return self.start(name, [sys.executable, str(script), *args], **env)
@@ -94,53 +99,10 @@ class Stack:
 
     def stop_all(self, grace: float = 10.0) -> list[str]:
         """Stop every process group; return the names of groups that needed SIGKILL."""
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                _killpg(proc.pid, signal.SIGINT)
-        deadline = time.monotonic() + grace
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-        killed = []
-        for name, proc in self.procs.items():
-            if _group_alive(proc.pid):
-                killed.append(name)
-                _killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=10)
-        return killed
+        return stop_groups(self.procs, grace)
 
     def survivors(self) -> list[str]:
-        return [name for name, proc in self.procs.items() if _group_alive(proc.pid)]
-
-
-def _killpg(pgid: int, sig: int) -> None:
-    try:
-        os.killpg(pgid, sig)
-    except ProcessLookupError:
-        pass
-
-
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    # A zombie leader still counts as "alive" for killpg: reap it and look again.
-    for pid_dir in Path('/proc').iterdir():
-        if not pid_dir.name.isdigit():
-            continue
-        try:
-            stat = (pid_dir / 'stat').read_text()
-        except OSError:
-            continue
-        fields = stat.rsplit(')', 1)[1].split()
-        if int(fields[2]) == pgid and fields[0] != 'Z':
-            return True
-    return False
+        return [name for name, proc in self.procs.items() if group_alive(proc.pid)]
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Starting the real stack from the per-node scripts, and collecting what it publishes."""
+"""Starting the real stack from the launcher's description, and collecting what it publishes."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 
 from formation_ctrl.core.scenario import Scenario
+from formation_ctrl.launch.spec import StackSpec, processes
 from formation_msgs.msg import ControllerStatus, PerturbationEvent, StepCommand, TrackingError
 
-from .conftest import SCRIPTS, Probe, Stack
+from .conftest import Probe, Stack
 
 
 def start_stack(
@@ -21,31 +22,30 @@ def start_stack(
     *,
     lockstep: bool,
     duration: float | None = None,
+    rate: float | None = None,
     wait_for: tuple[str, ...] = ('/test_probe',),
     sim_params: tuple[str, ...] = (),
     controller_params: tuple[str, ...] = (),
-    robots: tuple[int, ...] | None = None,
-) -> None:
-    """Start the virtual centre, the controllers (of ``robots``, default all) and the sim."""
-    mode = ['--lockstep'] if lockstep else []
-    stack.start('virtual_center', [str(SCRIPTS / 'virtual_center.sh'), str(scenario_path), *mode])
-    for i in scenario.robot_ids if robots is None else robots:
-        params = [arg for p in controller_params for arg in ('--param', p)]
-        stack.start(
-            f'controller{i}',
-            [str(SCRIPTS / 'controller.sh'), str(scenario_path), str(i), *mode, *params],
-        )
-    params = [f'wait_for_nodes:=[{",".join(wait_for)}]' if wait_for else 'wait_for_nodes:=[""]']
-    if duration is not None:
-        params.append(f'duration:={float(duration)}')
-    if lockstep:
-        params.append('real_time_factor:=0.0')
-    params += list(sim_params)
-    stack.start(
-        'sim',
-        [str(SCRIPTS / 'sim.sh'), str(scenario_path), *mode]
-        + [arg for p in params for arg in ('--param', p)],
+) -> StackSpec:
+    """Start the stack of ``scenario_path`` as scripts/run.sh would, without a recorder: the
+    virtual centre, the controllers and the simulator, which also waits for ``wait_for``.
+
+    ``scenario`` is what the test compares against; its robots must be the file's.
+    ``sim_params`` and ``controller_params`` are ``NAME:=VALUE`` texts (run.sh's --param).
+    """
+    spec = StackSpec.create(
+        scenario_path,
+        lockstep=lockstep,
+        duration=duration,
+        rate=rate,
+        record=False,
+        logs=stack.tmp_path,
+        wait_for=wait_for,
+        params=[f'sim:{p}' for p in sim_params] + [f'controller:{p}' for p in controller_params],
     )
+    assert spec.robot_ids == scenario.robot_ids, "the scenario is not the file's"
+    stack.launch(processes(spec))
+    return spec
 
 
 class StackRecorder:

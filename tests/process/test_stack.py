@@ -1,4 +1,4 @@
-"""The distributed stack as separate processes: graph, perturbations, bad requests, run.sh.
+"""The distributed stack as separate processes: graph, perturbations, bad requests, perturb.sh.
 
 Perturbation tests run in lockstep so that the expectation is exact: a displacement the
 simulator applied to the state of step k must give the same run as the reference simulator
@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import signal
 import subprocess
 
 import numpy as np
 import pytest
-from nav_msgs.msg import Odometry
 
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import Perturbation, load_scenario
@@ -178,97 +176,10 @@ def run_script(args, env, timeout=180, **kwargs) -> subprocess.CompletedProcess:
     )
 
 
-def group_alive(pgid: int) -> bool:
-    for pid_dir in os.listdir('/proc'):
-        if not pid_dir.isdigit():
-            continue
-        try:
-            with open(f'/proc/{pid_dir}/stat') as f:
-                fields = f.read().rsplit(')', 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == pgid and fields[0] != 'Z':
-            return True
-    return False
-
-
-def test_run_sh_runs_a_short_lockstep_case_and_leaves_no_process(stack, tmp_path):
-    proc = subprocess.Popen(
-        [str(SCRIPTS / 'run.sh'), 'paper_coordination_connected', '--lockstep', '--no-record',
-         '--duration', '1', '--logs', str(tmp_path / 'logs')],
-        env=stack.env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True,
-    )  # fmt: skip
-    out, _ = proc.communicate(timeout=180)
-    assert proc.returncode == 0, out
-    assert 'run complete' in out
-    assert not group_alive(proc.pid)
-
-
-def test_run_sh_rejects_a_bad_scenario_naming_the_key(stack, tmp_path):
-    bad = tmp_path / 'bad.yaml'
-    text = (CONFIG / 'paper_tracking_connected.yaml').read_text()
-    bad.write_text(text.replace('c_theta: 0.5', 'c_theta: -0.5', 1))
-    result = run_script([str(SCRIPTS / 'run.sh'), str(bad), '--no-record'], stack.env)
-    assert result.returncode == 2
-    assert 'c_theta' in result.stderr and 'robots[0]' in result.stderr, result.stderr
-
-
-def test_run_sh_stops_everything_on_ctrl_c(stack, probe, tmp_path):
-    proc = subprocess.Popen(
-        [str(SCRIPTS / 'run.sh'), 'paper_tracking_connected', '--lockstep', '--rate', '1',
-         '--no-record', '--logs', str(tmp_path / 'logs')],
-        env=stack.env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True,
-    )  # fmt: skip
-    odom = probe.collect(Odometry, '/robot1/odom', raw=True)
-    probe.wait_for(lambda: len(odom) > 20, 90, 'the run to be under way')
-    os.kill(proc.pid, signal.SIGINT)
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 130, out
-    assert not group_alive(proc.pid), 'a node survived Ctrl-C'
-
-
-def test_run_sh_fails_when_a_node_dies(stack, probe, tmp_path):
-    logs = tmp_path / 'logs'
-    proc = subprocess.Popen(
-        [str(SCRIPTS / 'run.sh'), 'paper_tracking_connected', '--lockstep', '--rate', '1',
-         '--no-record', '--logs', str(logs)],
-        env=stack.env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        start_new_session=True,
-    )  # fmt: skip
-    odom = probe.collect(Odometry, '/robot1/odom', raw=True)
-    probe.wait_for(lambda: len(odom) > 20, 90, 'the run to be under way')
-    victims = [
-        int(pid)
-        for pid in os.listdir('/proc')
-        if pid.isdigit() and _is_controller_of(int(pid), proc.pid, robot=3)
-    ]
-    assert victims, 'no controller 3 process found'
-    os.kill(victims[0], signal.SIGKILL)
-    out, _ = proc.communicate(timeout=60)
-    assert proc.returncode == 1, out
-    assert 'controller3 died' in out
-    assert not group_alive(proc.pid)
-
-
-def _is_controller_of(pid: int, pgid: int, robot: int) -> bool:
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            fields = f.read().rsplit(')', 1)[1].split()
-        with open(f'/proc/{pid}/cmdline', 'rb') as f:
-            cmdline = f.read().split(b'\0')
-    except OSError:
-        return False
-    return int(fields[2]) == pgid and f'robot_id:={robot}'.encode() in cmdline
-
-
 def test_perturb_sh_prints_the_reply_and_reports_rejections(stack, probe):
     path = CONFIG / 'paper_tracking_connected.yaml'
     scenario = load_scenario(path)
-    start_stack(
-        stack, path, scenario, lockstep=True, duration=60.0, sim_params=('real_time_factor:=1.0',)
-    )
+    start_stack(stack, path, scenario, lockstep=True, duration=60.0, rate=1.0)
     recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
     probe.wait_for(lambda: steps_seen(recorder, 2) > 10, 60, 'the run to be under way')
     ok = run_script([str(SCRIPTS / 'perturb.sh'), '2', '0.5', '-0.25', '0.1'], stack.env, 60)

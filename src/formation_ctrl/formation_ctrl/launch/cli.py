@@ -65,38 +65,44 @@ _NODE_DESCRIPTION = """\
 Starts {title} for a scenario, with exactly the arguments scripts/run.sh gives it."""
 
 
-def _add_common(parser: argparse.ArgumentParser, param_help: str) -> None:
+def _add_common(parser: argparse.ArgumentParser, param_help: str, role: str | None) -> None:
+    """The options of ``run`` (role None) or of one node (those of other nodes: not shown)."""
+
+    def shown(dest: str, text: str) -> str:
+        applies = role is None or role in _NODE_OPTIONS.get(dest, (role,))
+        return text if applies else argparse.SUPPRESS
+
+    def number(flag: str, kind: type, metavar: str, text: str) -> None:
+        dest = flag[2:].replace('-', '_')
+        parser.add_argument(flag, type=kind, metavar=metavar, help=shown(dest, text))
+
     parser.add_argument(
         '--lockstep',
         action='store_true',
-        help='deterministic lockstep sim time (default: real time)',
+        help=shown('lockstep', 'deterministic lockstep sim time (default: real time)'),
     )
-    parser.add_argument(
-        '--duration', type=float, metavar='S', help="run length [s] (default: the scenario's)"
-    )
-    parser.add_argument(
+    number('--duration', float, 'S', "run length [s] (default: the scenario's)")
+    number(
         '--rate',
-        type=float,
-        metavar='R',
-        help='real-time factor: lockstep 0 = as fast as possible (default 0); real time: sim '
+        float,
+        'R',
+        'real-time factor: lockstep 0 = as fast as possible (default 0); real time: sim '
         'seconds per wall second (default 1)',
     )
-    parser.add_argument(
-        '--v-max', type=float, metavar='V', help='|v| limit of every controller [m/s]'
-    )
-    parser.add_argument('--omega-max', type=float, metavar='W', help='|omega| limit [rad/s]')
-    parser.add_argument(
-        '--link-delay', type=int, metavar='K', help='delay every neighbour link by K steps'
-    )
-    parser.add_argument(
+    number('--v-max', float, 'V', '|v| limit of every controller [m/s] (0 = none)')
+    number('--omega-max', float, 'W', '|omega| limit of every controller [rad/s] (0 = none)')
+    number('--link-delay', int, 'K', 'delay every neighbour link by K steps')
+    number(
         '--link-loss',
-        type=float,
-        metavar='P',
-        help='lose neighbour messages with probability P (deterministic; seed with '
-        'controller:link_seed)',
+        float,
+        'P',
+        'lose neighbour messages with probability P in [0, 1) (deterministic; seed with '
+        'the link_seed parameter of the controllers)',
     )
     parser.add_argument(
-        '--executor', choices=EXECUTORS, help='FORMATION_EXECUTOR of every node (default: theirs)'
+        '--executor',
+        choices=EXECUTORS,
+        help="FORMATION_EXECUTOR of every node (default: the nodes' own)",
     )
     parser.add_argument('--param', action='append', default=[], metavar='PARAM', help=param_help)
 
@@ -117,6 +123,7 @@ def _run_parser() -> argparse.ArgumentParser:
         parser,
         f'NODE:NAME:=VALUE: extra ROS parameter for one kind of node ({", ".join(ROLES)}), '
         'passed as given; repeatable',
+        None,
     )
     parser.add_argument('--no-record', dest='record', action='store_false', help='do not record')
     parser.add_argument(
@@ -138,13 +145,17 @@ def _node_parser(role: str) -> argparse.ArgumentParser:
     if role == 'controller':
         parser.add_argument('robot', type=int, help='the robot id (1..n)')
     _add_common(
-        parser, 'NAME:=VALUE: extra ROS parameter for the node, passed as given; repeatable'
+        parser, 'NAME:=VALUE: extra ROS parameter for the node, passed as given; repeatable', role
     )
     return parser
 
 
 def _title(role: str) -> str:
-    return {'controller': 'the controller of one robot'}.get(role, ROLES[role].title)
+    return {'controller': 'a controller'}.get(role, ROLES[role].title)
+
+
+def _titles(roles: Sequence[str]) -> str:
+    return ' and '.join(ROLES[r].title for r in roles)
 
 
 def _fail(prog: str, message: str) -> int:
@@ -247,10 +258,8 @@ def node_main(role: str, argv: Sequence[str]) -> int:
     for name, roles in _NODE_OPTIONS.items():
         if role not in roles and options[name] not in (None, False):
             option = '--' + name.replace('_', '-')
-            why = _WHY_NOT.get(
-                (role, name), f'it applies to {", ".join(ROLES[r].title for r in roles)} only'
-            )
-            return _fail(prog, f'{option} does not apply to {ROLES[role].title}: {why}')
+            why = _WHY_NOT.get((role, name), f'it is an option of {_titles(roles)} only')
+            return _fail(prog, f'{option} does not apply to {_title(role)}: {why}')
     try:
         params = [NodeParam.parse(text, role) for text in args.param]
         spec = StackSpec.create(args.scenario, record=False, params=params, **options)  # type: ignore[arg-type]

@@ -22,6 +22,8 @@ from .spec import ProcessSpec
 __all__ = ['group_alive', 'signal_group', 'spawn', 'stop_groups']
 
 _PR_SET_PDEATHSIG = 1
+#: Longest wait for a process to be reaped after SIGKILL [s].
+_KILL_WAIT = 10.0
 
 
 def _die_with_parent(parent: int) -> Callable[[], None]:
@@ -60,7 +62,7 @@ def spawn(
     full_env.update(process.env)
     log: IO[bytes] | None = None
     if stdout is None and process.log is not None:
-        log = open(process.log, 'ab')  # noqa: SIM115 (closed below, the child keeps its copy)
+        log = open(process.log, 'wb')  # noqa: SIM115 (closed below, the child keeps its copy)
         stdout = log
     try:
         return subprocess.Popen(
@@ -127,5 +129,5 @@ def stop_groups(procs: Mapping[str, subprocess.Popen[bytes]], grace: float) -> l
         if group_alive(proc.pid):
             killed.append(name)
             signal_group(proc.pid, signal.SIGKILL)
-        proc.wait()
+        proc.wait(timeout=_KILL_WAIT)
     return killed

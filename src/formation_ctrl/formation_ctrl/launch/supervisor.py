@@ -230,7 +230,7 @@ class Supervisor:
                 return
             copy: IO[bytes] | None = None
             if spec.terminal:
-                copy = open(spec.log, 'ab') if spec.log else None  # noqa: SIM115 (closed in stop)
+                copy = open(spec.log, 'wb') if spec.log else None  # noqa: SIM115 (closed in stop)
             try:
                 proc = spawn(
                     spec,
