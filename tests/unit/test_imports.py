@@ -54,7 +54,8 @@ def _is_ros(module: str) -> bool:
     return module.startswith('formation_ctrl.ros') or module.endswith('_node')
 
 
-PURE = sorted(m for m in MODULES if not _is_ros(m))
+#: Modules that must import without rclpy (``__main__`` modules run a program on import).
+PURE = sorted(m for m in MODULES if not _is_ros(m) and not m.endswith('__main__'))
 
 
 def _imports(module: str, path: Path) -> set[str]:
@@ -148,7 +149,9 @@ def test_every_package_xml_declares_what_its_code_imports(package: str) -> None:
 
     manifest = ET.parse(PACKAGES[package] / 'package.xml').getroot()
     declared = {
-        e.text for tag in ('depend', 'exec_depend', 'build_depend') for e in manifest.iter(tag)
+        e.text or ''
+        for tag in ('depend', 'exec_depend', 'build_depend')
+        for e in manifest.iter(tag)
     }
     ros = _ros_packages()
     assert 'rclpy' in ros, 'no ament index found: run under scripts/env.sh'

@@ -33,7 +33,7 @@ def make_run(
     coordination: bool = False,
 ) -> RunData:
     k, _, n = errors.shape
-    t = np.arange(k) * DT
+    t = np.arange(k, dtype=np.float64) * DT
     poses = np.zeros((k, 3, n))
     return RunData(
         name='synthetic',
