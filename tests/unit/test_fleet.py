@@ -1,4 +1,4 @@
-"""The simulated fleet without ROS: perturbation requests, held commands and exact arcs."""
+"""The simulated fleet without ROS: perturbation requests, steps along exact arcs, displacing."""
 
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ IDS = (1, 2, 3)
 POSES = np.array([[4.65, -2.24, -2.43], [-1.28, -3.73, 0.97], [0.43, 0.62, 0.52]])
 
 
-def _fleet(t0: float = 0.0) -> Fleet:
-    return Fleet(IDS, POSES, t0)
+def _fleet() -> Fleet:
+    return Fleet(IDS, POSES)
 
 
 def _integrate(pose: np.ndarray, pieces: list[tuple[float, float, float, float]]) -> np.ndarray:
@@ -144,23 +144,22 @@ def test_initial_poses_of_the_wrong_shape_are_rejected_with_both_shapes(
         Fleet(ids, poses)
 
 
-def test_a_new_fleet_holds_copies_of_its_poses_zero_commands_and_the_start_time() -> None:
+def test_a_new_fleet_holds_copies_of_its_poses_and_zero_commands() -> None:
     source = POSES.copy()
     ids: list[Any] = [np.int64(1), 2, 3]  # numpy integers are accepted as ids
-    fleet = Fleet(ids, source, t0=2.5)
+    fleet = Fleet(ids, source)
     source[:] = 0.0
     assert fleet.robot_ids == IDS and all(type(i) is int for i in fleet.robot_ids)
     assert [fleet.column(i) for i in IDS] == [0, 1, 2]
     np.testing.assert_array_equal(fleet.poses, POSES)
     assert fleet.poses.dtype == np.float64
     np.testing.assert_array_equal(fleet.commands, np.zeros((2, 3)))
-    assert [fleet.time(i) for i in IDS] == [2.5, 2.5, 2.5]
     np.testing.assert_array_equal(fleet.pose(2), POSES[:, 1])
 
 
 def test_the_poses_and_commands_properties_return_copies() -> None:
     fleet = _fleet()
-    fleet.set_command(1, 0.4, 0.1, 0.0)
+    fleet.step([[0.4, 0.0, 0.0], [0.1, 0.0, 0.0]], 0.0)
     poses, commands, pose = fleet.poses, fleet.commands, fleet.pose(3)
     poses[:] = 99.0
     commands[:] = 99.0
@@ -170,89 +169,32 @@ def test_the_poses_and_commands_properties_return_copies() -> None:
     assert fleet.poses is not fleet.poses
 
 
-# --- Fleet: held commands in real-time mode ----------------------------------------------------
+# --- Fleet: lockstep ---------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
-    ('v', 'omega', 't'), [(0.4, 0.13, 0.005), (-0.7, 2.5, 0.3), (1.0, 0.0, 2.0), (0.2, 6.0, 3.0)]
+    ('v', 'omega', 'dt'), [(0.4, 0.13, 0.005), (-0.7, 2.5, 0.3), (1.0, 0.0, 2.0), (0.2, 6.0, 3.0)]
 )
-def test_advancing_a_robot_along_its_held_command_is_an_exact_arc(
-    v: float, omega: float, t: float
+def test_a_step_of_one_moving_robot_is_its_exact_arc_and_leaves_the_others(
+    v: float, omega: float, dt: float
 ) -> None:
-    fleet = _fleet(t0=1.0)
-    fleet.set_command(2, v, omega, 1.0)
-    fleet.advance_robot(2, 1.0 + t)
+    fleet = _fleet()
+    fleet.step([[0.0, v, 0.0], [0.0, omega, 0.0]], dt)
     np.testing.assert_allclose(
-        fleet.pose(2), arc_step(POSES[:, 1], v, omega, t), rtol=0, atol=1e-15
+        fleet.pose(2), arc_step(POSES[:, 1], v, omega, dt), rtol=0, atol=1e-15
     )
     np.testing.assert_allclose(
-        fleet.pose(2), _integrate(POSES[:, 1], [(v, omega, 0.0, t)]), atol=1e-9
+        fleet.pose(2), _integrate(POSES[:, 1], [(v, omega, 0.0, dt)]), atol=1e-9
     )
-    assert fleet.time(2) == 1.0 + t
-    # The other robots keep their poses and their time.
     np.testing.assert_array_equal(fleet.poses[:, [0, 2]], POSES[:, [0, 2]])
-    assert (fleet.time(1), fleet.time(3)) == (1.0, 1.0)
 
 
-@pytest.mark.parametrize('t', [1.0, 0.5, -3.0])
-def test_advancing_a_robot_to_its_own_time_or_earlier_does_nothing(t: float) -> None:
-    fleet = _fleet(t0=1.0)
-    fleet.set_command(1, 0.5, 0.5, 1.0)
-    fleet.advance_robot(1, t)
-    np.testing.assert_array_equal(fleet.poses, POSES)
-    assert fleet.time(1) == 1.0
-
-
-def test_advancing_in_several_steps_equals_one_arc_along_the_same_command() -> None:
+def test_steps_along_the_same_command_equal_one_arc_of_their_total_length() -> None:
     fleet = _fleet()
-    fleet.set_command(3, 0.6, -1.1, 0.0)
-    for t in np.linspace(0.1, 2.0, 20):
-        fleet.advance_robot(3, float(t))
+    u = [[0.0, 0.0, 0.6], [0.0, 0.0, -1.1]]
+    for _ in range(20):
+        fleet.step(u, 0.1)
     np.testing.assert_allclose(fleet.pose(3), arc_step(POSES[:, 2], 0.6, -1.1, 2.0), atol=1e-12)
-
-
-def test_a_command_set_at_a_later_time_first_integrates_the_held_one_up_to_that_time() -> None:
-    fleet = _fleet()
-    fleet.set_command(1, 0.5, 0.2, 0.0)
-    fleet.set_command(1, 1.2, -0.8, 0.7)
-    np.testing.assert_allclose(fleet.pose(1), arc_step(POSES[:, 0], 0.5, 0.2, 0.7), atol=1e-15)
-    assert fleet.time(1) == 0.7
-    np.testing.assert_array_equal(fleet.commands[:, 0], [1.2, -0.8])
-
-
-@pytest.mark.parametrize('seed', [0, 1, 2])
-def test_commands_arriving_at_arbitrary_times_give_the_integral_of_the_piecewise_input(
-    seed: int,
-) -> None:
-    rng = np.random.default_rng(seed)
-    fleet = _fleet(t0=0.3)
-    arrivals = {rid: np.sort(rng.uniform(0.3, 4.0, 6)) for rid in IDS}
-    inputs = {rid: rng.uniform((-1.0, -3.0), (1.5, 3.0), (6, 2)) for rid in IDS}
-    events = sorted((float(t), rid, k) for rid in IDS for k, t in enumerate(arrivals[rid]))
-    for t, rid, k in events:
-        fleet.set_command(rid, float(inputs[rid][k, 0]), float(inputs[rid][k, 1]), t)
-    fleet.advance_all(4.5)
-    for col, rid in enumerate(IDS):
-        times = [0.3, *arrivals[rid].tolist(), 4.5]
-        pieces = [(0.0, 0.0, times[0], times[1])]
-        pieces += [(*inputs[rid][k].tolist(), times[k + 1], times[k + 2]) for k in range(6)]
-        expected = _integrate(POSES[:, col], pieces)
-        np.testing.assert_allclose(fleet.pose(rid), expected, rtol=0, atol=1e-9)
-        assert fleet.time(rid) == 4.5
-
-
-def test_advance_all_brings_every_robot_to_the_same_time() -> None:
-    fleet = _fleet()
-    fleet.set_command(1, 0.3, 0.1, 0.0)
-    fleet.set_command(2, 0.4, -0.2, 0.5)
-    fleet.advance_all(1.0)
-    assert [fleet.time(i) for i in IDS] == [1.0, 1.0, 1.0]
-    np.testing.assert_allclose(fleet.pose(1), arc_step(POSES[:, 0], 0.3, 0.1, 1.0), atol=1e-15)
-    np.testing.assert_allclose(fleet.pose(2), arc_step(POSES[:, 1], 0.4, -0.2, 0.5), atol=1e-15)
-    np.testing.assert_array_equal(fleet.pose(3), POSES[:, 2])
-
-
-# --- Fleet: lockstep ---------------------------------------------------------------------------
 
 
 def test_a_lockstep_step_moves_every_robot_along_its_own_arc() -> None:
@@ -263,7 +205,6 @@ def test_a_lockstep_step_moves_every_robot_along_its_own_arc() -> None:
     for col, rid in enumerate(IDS):
         expected = arc_step(POSES[:, col], u[0, col], u[1, col], dt)
         np.testing.assert_allclose(fleet.pose(rid), expected, rtol=0, atol=1e-15)
-        assert fleet.time(rid) == dt
     np.testing.assert_array_equal(fleet.poses, arc_step(POSES, u[0], u[1], dt))
     np.testing.assert_array_equal(fleet.commands, u)
 
@@ -289,27 +230,18 @@ def test_many_lockstep_steps_equal_the_integral_of_the_sampled_input() -> None:
         np.testing.assert_allclose(fleet.pose(rid), expected, rtol=0, atol=1e-9)
 
 
-def test_set_time_declares_every_pose_to_be_at_that_time() -> None:
-    fleet = _fleet()
-    fleet.step(np.ones((2, 3)), 0.1)
-    fleet.step(np.ones((2, 3)), 0.2)
-    fleet.set_time(0.3)
-    assert [fleet.time(i) for i in IDS] == [0.3, 0.3, 0.3]
-
-
 # --- Fleet: displacements -----------------------------------------------------------------------
 
 
 def test_displacing_a_robot_returns_its_new_pose_and_changes_only_that_robot() -> None:
-    fleet = _fleet(t0=4.0)
-    fleet.set_command(2, 0.5, 0.5, 4.0)
+    fleet = _fleet()
+    fleet.step([[0.0, 0.5, 0.0], [0.0, 0.5, 0.0]], 0.0)
     new = fleet.displace(2, 1.0, -0.5, 0.25)
     expected = POSES[:, 1] + (1.0, -0.5, 0.25)
     np.testing.assert_array_equal(new, expected)
     np.testing.assert_array_equal(fleet.pose(2), expected)
     np.testing.assert_array_equal(fleet.poses[:, [0, 2]], POSES[:, [0, 2]])
     np.testing.assert_array_equal(fleet.commands[:, 1], [0.5, 0.5])
-    assert [fleet.time(i) for i in IDS] == [4.0, 4.0, 4.0]
 
 
 def test_the_pose_returned_by_a_displacement_is_a_copy() -> None:

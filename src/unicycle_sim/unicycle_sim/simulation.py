@@ -1,0 +1,221 @@
+"""One run of the simulator without ROS: the fleet, its steps, displacements, proximity, the end.
+
+The node owns the clocks and the ROS graph; it hands a :class:`Simulation` the wall time [ns]
+of every event and publishes the :class:`Boundary` it gets back for each step: sim time starts
+with :meth:`Simulation.start` (step 0), and every :class:`~unicycle_sim.stepper.Step` that the
+step policy (``barrier`` in lockstep, ``stepper`` in real time) hands out is taken with
+:meth:`Simulation.take`. Each boundary first applies the displacements due at that step, then
+records the poses for the proximity report, so what goes out is the state the controllers see.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from formation_ctrl.core.scenario import Scenario
+from unicycle_sim.collisions import Contact, ProximityMonitor
+from unicycle_sim.errors import PerturbationError
+from unicycle_sim.fleet import Fleet, check_perturbation
+from unicycle_sim.perturbations import Displacement, PerturbationQueue
+from unicycle_sim.stepper import LockstepBarrier, RealTimeStepper, Step, StepTiming
+from unicycle_sim.summary import ProximitySummary, RunSummary
+
+__all__ = ['Boundary', 'Reply', 'Simulation']
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """The state of step ``k`` at ``t_ns`` [ns of sim time], to publish.
+
+    ``poses (3, N)`` [m, rad; world], ``commands (2, N)`` the commands held over the step
+    that led here [m/s, rad/s]; ``clock``: /clock goes out at this step; ``displaced``: each
+    displacement applied and the pose ``(3,)`` it gave; ``contacts``: contact episodes that
+    started at this step.
+    """
+
+    k: int
+    t_ns: int
+    poses: NDArray[np.float64]
+    commands: NDArray[np.float64]
+    clock: bool
+    displaced: tuple[tuple[Displacement, NDArray[np.float64]], ...]
+    contacts: tuple[Contact, ...]
+
+
+@dataclass(frozen=True)
+class Reply:
+    """The answer to a displacement request: ``time`` [s] of the step it acts on and ``pose``
+    (x, y, theta) [m, rad; world], the current pose plus the displacement (zeros if refused)."""
+
+    success: bool
+    message: str
+    time: float = 0.0
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+class Simulation:
+    """The robots of ``scenario`` stepped on ``timing``'s grid (see the module docstring)."""
+
+    def __init__(self, scenario: Scenario, timing: StepTiming, contact_distance: float) -> None:
+        self.scenario = scenario
+        self.timing = timing
+        self.ids = scenario.robot_ids
+        poses = [[r.initial_pose[c] for r in scenario.robots] for c in range(3)]
+        self.fleet = Fleet(self.ids, poses)
+        self.proximity = ProximityMonitor(self.ids, contact_distance)
+        self.perturbations = PerturbationQueue(scenario.perturbation_steps(timing.step_ns))
+        #: The lockstep policy (idle in real time).
+        self.barrier = LockstepBarrier(
+            self.ids, period_ns=timing.period_ns, real_time_factor=timing.real_time_factor
+        )
+        #: The real-time policy (idle in lockstep).
+        self.stepper = RealTimeStepper(
+            self.ids,
+            step_ns=timing.step_ns,
+            period_ns=timing.period_ns,
+            deadline_ns=timing.deadline_ns,
+            cmd_timeout_ns=timing.cmd_timeout_ns,
+        )
+        self.k = 0
+        self.started_at: int | None = None
+        self.ended_at: int | None = None
+
+    @property
+    def started(self) -> bool:
+        return self.started_at is not None
+
+    @property
+    def complete(self) -> bool:
+        """Whether the last step of the run has been taken."""
+        return self.k >= self.timing.final_step
+
+    @property
+    def t(self) -> float:
+        """Sim time [s] of the current step."""
+        return self.k * self.timing.step_ns * 1e-9
+
+    def wall(self, now: int) -> float:
+        """Wall time [s] from t = 0 to ``now`` or to the end (0 before the start)."""
+        if self.started_at is None:
+            return 0.0
+        return ((now if self.ended_at is None else self.ended_at) - self.started_at) * 1e-9
+
+    def start(self, now: int) -> Boundary:
+        """Sim time starts (t = 0) at wall time ``now``: the boundary of step 0."""
+        self.started_at = int(now)
+        self.barrier.start(now)
+        return self._boundary()
+
+    def take(self, step: Step) -> Boundary:
+        """Hold ``step.commands`` over one step: the boundary of step ``step.k``."""
+        self.fleet.step(step.commands, self.timing.step_ns * 1e-9)
+        self.k = step.k
+        return self._boundary()
+
+    def end(self, now: int) -> None:
+        """The run ends at wall time ``now`` (the first call counts)."""
+        if self.ended_at is None:
+            self.ended_at = int(now)
+
+    def request(self, robot_id: object, dx: object, dy: object, dtheta: object) -> Reply:
+        """A displacement request (the /perturb service): validated, then queued for the next
+        step boundary (step 0 before the start); refused once the run has ended."""
+        try:
+            robot, x, y, theta = check_perturbation(self.ids, robot_id, dx, dy, dtheta)
+        except PerturbationError as err:
+            return Reply(False, f'rejected: {err}; nothing changed')
+        if self.ended_at is not None:
+            return Reply(False, 'rejected: the run has ended; nothing changed')
+        # The displacement acts on the state of the next step, before any controller sees it,
+        # so the run stays a well-defined sampled-data run (and lockstep stays deterministic).
+        self.perturbations.request(robot, x, y, theta)
+        step = self.k + 1 if self.started else 0
+        t = step * self.timing.step_ns * 1e-9
+        pose = self.fleet.pose(robot) + (x, y, theta)
+        return Reply(
+            True,
+            f'robot {robot} displaced by ({x:g}, {y:g}, {theta:g}); it acts on the state '
+            f'of step {step} (t = {t:.3f} s); the pose above is the current pose plus the '
+            'displacement, /perturbations reports the pose it took effect on',
+            t,
+            (float(pose[0]), float(pose[1]), float(pose[2])),
+        )
+
+    def progress(self, now: int) -> str:
+        """The progress line: sim time, steps per second and real-time factor so far."""
+        wall = max(self.wall(now), 1e-9)
+        t, duration = self.t, self.timing.duration
+        return (
+            f'progress: t = {t:.2f} / {duration:g} s ({100 * t / duration:.0f} %), '
+            f'{self.k / wall:.0f} steps/s, real-time factor {t / wall:.2f}'
+        )
+
+    def overdue(
+        self,
+        now: int,
+        *,
+        step_timeout: float,
+        startup_timeout: float,
+        absent: Callable[[], Sequence[str]],
+    ) -> str | None:
+        """Why the run cannot go on, or None (the watchdog).
+
+        Real time: no first command from every robot ``startup_timeout`` [s] after t = 0.
+        Lockstep: a step waited longer than ``step_timeout`` [s] for commands (not counting a
+        paced wait); the message names the silent robots and ``absent()``, the nodes waited
+        for that are no longer in the graph.
+        """
+        if not self.timing.lockstep:
+            waited = self.wall(now)
+            if self.stepper.ticking or waited <= startup_timeout:
+                return None
+            silent = ', '.join(map(str, self.stepper.silent()))
+            return f'no first command from robot(s) {silent} after {waited:.0f} s'
+        waited = self.barrier.waited(now) * 1e-9
+        if waited <= step_timeout or self.barrier.pace_due is not None:
+            return None
+        return (
+            f'step {self.k} (t = {self.k * self.timing.period_ns * 1e-9:.3f} s): no command '
+            f'from robot(s) {", ".join(map(str, self.barrier.missing()))} for {waited:.1f} s; '
+            f'not in the graph: {", ".join(absent()) or "nobody (alive but silent)"}'
+        )
+
+    def summary(self, now: int, exit_code: int, reason: str) -> RunSummary:
+        """The run so far (or to its end) as a :class:`RunSummary`."""
+        real_time = not self.timing.lockstep
+        return RunSummary.of(
+            scenario=self.scenario.name,
+            lockstep=self.timing.lockstep,
+            exit_code=exit_code,
+            reason=reason,
+            robots=self.ids,
+            steps=self.k,
+            sim_time=self.t,
+            wall_time=self.wall(now),
+            deadline_misses=self.stepper.misses if real_time else 0,
+            period_ms=self.stepper.period_stats() if real_time else None,
+            stopped_robots=tuple(self.stepper.ever_stopped) if real_time else (),
+            proximity=ProximitySummary.of(self.proximity),
+        )
+
+    def _boundary(self) -> Boundary:
+        t_ns = self.k * self.timing.step_ns
+        displaced = tuple(
+            (d, self.fleet.displace(d.robot, d.dx, d.dy, d.dtheta))
+            for d in self.perturbations.due(self.k)
+        )
+        poses = self.fleet.poses
+        contacts = tuple(self.proximity.update(t_ns * 1e-9, poses))
+        return Boundary(
+            self.k,
+            t_ns,
+            poses,
+            self.fleet.commands,
+            self.k % self.timing.clock_every == 0,
+            displaced,
+            contacts,
+        )

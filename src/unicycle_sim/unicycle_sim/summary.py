@@ -1,0 +1,199 @@
+"""The simulator's machine-readable end-of-run summary (JSON, written atomically).
+
+Written at the end of every run, complete, failed or interrupted, to the path of the node's
+``summary`` parameter; launchers and benchmarks read it instead of parsing log lines. The
+keys (format 1) are the fields of :class:`RunSummary`, with ``format`` first; ``period_ms``
+is null in lockstep (no tick timer) and ``proximity`` null when no pair was ever measured.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from unicycle_sim.collisions import ProximityMonitor
+from unicycle_sim.stepper import PeriodStats
+
+__all__ = ['FORMAT', 'ProximitySummary', 'RunSummary', 'write_summary']
+
+#: Version of the summary's layout; a change of keys or meanings increments it.
+FORMAT = 1
+
+
+@dataclass(frozen=True)
+class ProximitySummary:
+    """The closest approach of the run [m, s] and the steps each pair spent in contact
+    (pairs that were never in contact are left out of ``contacts``)."""
+
+    closest_pair: tuple[int, int]
+    min_distance: float
+    min_time: float
+    contacts: tuple[tuple[tuple[int, int], int], ...]
+
+    @classmethod
+    def of(cls, monitor: ProximityMonitor) -> ProximitySummary | None:
+        closest = monitor.closest()
+        if closest is None or not math.isfinite(closest.min_distance):
+            return None
+        return cls(
+            closest.pair,
+            closest.min_distance,
+            closest.min_time,
+            tuple(
+                (c.pair, c.steps_in_contact)
+                for c in monitor.contacts.values()
+                if c.steps_in_contact
+            ),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            'closest_pair': list(self.closest_pair),
+            'min_distance': float(self.min_distance),
+            'min_time': float(self.min_time),
+            'contacts': {f'{i}-{j}': int(steps) for (i, j), steps in self.contacts},
+        }
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """One run of the simulator.
+
+    ``mode`` 'lockstep' or 'real_time'; ``reason`` '' or why the run did not complete (the
+    failure message, or the signal that interrupted it); ``steps`` taken, reaching
+    ``sim_time`` [s] in ``wall_time`` [s] since t = 0 (0 if the run never started);
+    ``real_time_factor`` the achieved sim s per wall s; ``robot_steps`` = steps x robots, of
+    which ``deadline_misses`` held a command one step longer (real time); ``stopped_robots``
+    the robots stopped by cmd_timeout at some time.
+    """
+
+    scenario: str
+    mode: str
+    exit_code: int
+    reason: str
+    robots: tuple[int, ...]
+    steps: int
+    sim_time: float
+    wall_time: float
+    steps_per_second: float
+    real_time_factor: float
+    deadline_misses: int
+    robot_steps: int
+    period_ms: PeriodStats | None
+    stopped_robots: tuple[int, ...]
+    proximity: ProximitySummary | None
+
+    @classmethod
+    def of(
+        cls,
+        *,
+        scenario: str,
+        lockstep: bool,
+        exit_code: int,
+        reason: str,
+        robots: Sequence[int],
+        steps: int,
+        sim_time: float,
+        wall_time: float,
+        deadline_misses: int = 0,
+        period_ms: PeriodStats | None = None,
+        stopped_robots: Sequence[int] = (),
+        proximity: ProximitySummary | None = None,
+    ) -> RunSummary:
+        """A summary with the derived rates (steps/s and sim s per wall s, as the log reports
+        them: over ``max(wall_time, 1 ns)``)."""
+        wall = max(wall_time, 1e-9)
+        return cls(
+            scenario=scenario,
+            mode='lockstep' if lockstep else 'real_time',
+            exit_code=int(exit_code),
+            reason=reason,
+            robots=tuple(int(i) for i in robots),
+            steps=int(steps),
+            sim_time=float(sim_time),
+            wall_time=float(wall_time),
+            steps_per_second=steps / wall,
+            real_time_factor=sim_time / wall,
+            deadline_misses=int(deadline_misses),
+            robot_steps=int(steps) * len(robots),
+            period_ms=period_ms,
+            stopped_robots=tuple(sorted(int(i) for i in stopped_robots)),
+            proximity=proximity,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        period = self.period_ms
+        return {
+            'format': FORMAT,
+            'scenario': self.scenario,
+            'mode': self.mode,
+            'exit_code': self.exit_code,
+            'reason': self.reason,
+            'robots': list(self.robots),
+            'steps': self.steps,
+            'sim_time': self.sim_time,
+            'wall_time': self.wall_time,
+            'steps_per_second': self.steps_per_second,
+            'real_time_factor': self.real_time_factor,
+            'deadline_misses': self.deadline_misses,
+            'robot_steps': self.robot_steps,
+            'period_ms': None
+            if period is None
+            else {'mean': period.mean, 'p50': period.p50, 'p99': period.p99, 'max': period.max},
+            'stopped_robots': list(self.stopped_robots),
+            'proximity': None if self.proximity is None else self.proximity.to_dict(),
+        }
+
+    def log_lines(self, contact_distance: float) -> list[str]:
+        """The run's closing log lines: timing, proximity (``contact_distance`` [m] is the
+        limit it used) and, in real time, the step period and the deadline misses."""
+        lines = [
+            f'run complete: t = {self.sim_time:.3f} s, {self.steps} steps in '
+            f'{self.wall_time:.2f} s wall ({self.steps_per_second:.0f} steps/s, real-time '
+            f'factor {self.real_time_factor:.2f})'
+        ]
+        near = self.proximity
+        if near is not None:
+            touching = ', '.join(f'{i}-{j}: {n} steps in contact' for (i, j), n in near.contacts)
+            lines.append(
+                f'proximity: closest approach {near.min_distance:.3f} m (robots '
+                f'{near.closest_pair[0]} and {near.closest_pair[1]} at t = {near.min_time:.3f} '
+                f's); {touching or f"no pair closer than {contact_distance:g} m"}'
+            )
+        period = self.period_ms
+        if period is not None:
+            lines.append(
+                f'real-time steps: period mean {period.mean:.3f} ms, p99 {period.p99:.3f} ms, '
+                f'max {period.max:.3f} ms; deadline misses {self.deadline_misses} of '
+                f'{self.robot_steps} robot steps (a command that had not arrived by the next '
+                'step was held one step longer)'
+            )
+        return lines
+
+    def to_json(self) -> str:
+        """The summary as JSON text (strict: a non-finite number is an error, never NaN)."""
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + '\n'
+
+
+def write_summary(path: str | os.PathLike[str], summary: RunSummary) -> Path:
+    """Write ``summary`` to ``path`` atomically: a reader sees the old file or the whole new one.
+
+    The JSON goes to a temporary file beside ``path``, then replaces it; returns the path.
+    Raises OSError if the directory cannot be written (the temporary file is removed).
+    """
+    target = Path(path)
+    tmp = target.with_name(f'.{target.name}.{os.getpid()}.tmp')
+    try:
+        with open(tmp, 'w', encoding='utf-8') as f:
+            f.write(summary.to_json())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return target
