@@ -1,10 +1,11 @@
 """A real-time run of a scenario, measured against the sampled-data reference.
 
-Starts the stack in real-time mode (virtual centre, controllers, simulator; no recorder),
-collects every odometry and tracking-error message in this process, and prints one JSON line:
-the achieved step period (mean, p99, max, from the simulator's own report), deadline misses,
-the final tracking errors, and the largest position deviation from the reference simulator
-(over the whole run, and after the first seconds' transient).
+Starts the stack in real-time mode through the launcher (``python -m formation_ctrl.launch
+run --no-record``: virtual centre, controllers, simulator), collects every odometry and
+tracking-error message in this process, and prints one JSON line: the achieved step period
+(mean, p50, p99, max) and deadline misses from the simulator's end-of-run summary, the final
+tracking errors, and the largest position deviation from the reference simulator (over the
+whole run, and after the first seconds' transient).
 
 usage: python benchmarks/realtime_report.py [SCENARIO] [--duration S]
        (run with scripts/env.sh sourced; uses the caller's ROS_DOMAIN_ID)
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import subprocess
 import sys
 import tempfile
@@ -27,16 +27,13 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
+from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.launch.summary import read_summary
 from formation_msgs.msg import TrackingError
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = ROOT / 'scripts'
-PERIOD = re.compile(
-    r'period mean ([\d.]+) ms, p99 ([\d.]+) ms, max ([\d.]+) ms; deadline misses (\d+) of (\d+)'
-)
-DONE = re.compile(r'real-time factor ([\d.]+)\)')
 
 
 def main() -> None:
@@ -59,55 +56,42 @@ def main() -> None:
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
-    odom = {i: [] for i in scenario.robot_ids}
-    errors = {i: [] for i in scenario.robot_ids}
+    odom: dict[int, list[bytes]] = {i: [] for i in scenario.robot_ids}
+    errors: dict[int, list[bytes]] = {i: [] for i in scenario.robot_ids}
     for i in scenario.robot_ids:
         node.create_subscription(Odometry, f'/robot{i}/odom', odom[i].append, qos, raw=True)
         node.create_subscription(
             TrackingError, f'/robot{i}/tracking_error', errors[i].append, qos, raw=True
         )
     logs = Path(tempfile.mkdtemp(prefix='realtime-report-'))
-    procs = []
-
-    def start(name: str, argv: list[str]) -> subprocess.Popen:
-        with open(logs / f'{name}.log', 'wb') as log:
-            proc = subprocess.Popen(
-                argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
-            )
-        procs.append(proc)
-        return proc
-
+    launcher = subprocess.Popen(
+        [
+            sys.executable, '-m', 'formation_ctrl.launch', 'run', str(path), '--no-record',
+            '--duration', str(float(duration)), '--logs', str(logs),
+            '--param', 'sim:wait_for_nodes:=[/realtime_report]',
+        ],
+        stdin=subprocess.DEVNULL,
+    )  # fmt: skip
     try:
-        start('virtual_center', [str(SCRIPTS / 'virtual_center.sh'), str(path)])
-        for i in scenario.robot_ids:
-            start(f'controller{i}', [str(SCRIPTS / 'controller.sh'), str(path), str(i)])
-        sim = start(
-            'sim',
-            [str(SCRIPTS / 'sim.sh'), str(path), '--param', f'duration:={float(duration)}',
-             '--param', 'wait_for_nodes:=[/realtime_report]'],
-        )  # fmt: skip
         deadline = time.monotonic() + duration * 5 + 120
-        while sim.poll() is None and time.monotonic() < deadline:
+        while launcher.poll() is None and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
         expected = round(duration * 1e9 / scenario.period_ns) + 1
         end = time.monotonic() + 10
         while time.monotonic() < end and any(len(odom[i]) < expected for i in odom):
             rclpy.spin_once(node, timeout_sec=0.1)
     finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.send_signal(2)
-        for proc in procs:
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        if launcher.poll() is None:
+            launcher.send_signal(2)
+        launcher.wait(timeout=60)
         node.destroy_node()
         rclpy.try_shutdown()
-    log = (logs / 'sim.log').read_text()
-    timing = PERIOD.search(log)
-    rtf = DONE.search(log)
-    if timing is None or rtf is None:
+    try:
+        summary = read_summary(logs / 'summary.json')
+    except FormationError as err:
+        print(f'realtime_report: {err}', file=sys.stderr)
+        sys.exit(1)
+    if launcher.returncode != 0 or summary is None or summary['period_ms'] is None:
         print(f'realtime_report: the run did not complete; see {logs}', file=sys.stderr)
         sys.exit(1)
     reference = simulate_sampled(scenario, t_end=duration)
@@ -130,14 +114,10 @@ def main() -> None:
                 'benchmark': 'realtime_run',
                 'scenario': scenario.name,
                 'duration_s': duration,
-                'step_period_ms': {
-                    'mean': float(timing.group(1)),
-                    'p99': float(timing.group(2)),
-                    'max': float(timing.group(3)),
-                },
-                'deadline_misses': int(timing.group(4)),
-                'robot_steps': int(timing.group(5)),
-                'real_time_factor': float(rtf.group(1)),
+                'step_period_ms': summary['period_ms'],
+                'deadline_misses': summary['deadline_misses'],
+                'robot_steps': summary['robot_steps'],
+                'real_time_factor': summary['real_time_factor'],
                 'final_error_m': final,
                 'reference_final_error_m': {
                     i: float(np.linalg.norm(reference.errors[-1, :, c]))

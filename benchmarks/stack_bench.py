@@ -1,9 +1,10 @@
 """Lockstep speed of the real stack: steps per second, real-time factor and CPU per step.
 
-Starts the virtual centre, one controller per robot and the simulator (lockstep, as fast as
-possible, no recording) from the per-node scripts, lets the run finish, and reads the
-simulator's own timing line. CPU time is summed over every node between the start of the run
-and its end (start-up and imports excluded). Prints one JSON line.
+Starts the stack through the launcher's description and supervisor (virtual centre, one
+controller per robot, the simulator; lockstep, as fast as possible, no recording), lets the
+run finish, and reads the simulator's end-of-run summary (JSON). CPU time is summed over
+every node between the start of the run and its end (start-up and imports excluded). Prints
+one JSON line.
 
 usage: python benchmarks/stack_bench.py SCENARIO [--duration S]
        (run with scripts/env.sh sourced; uses the caller's ROS_DOMAIN_ID)
@@ -12,23 +13,19 @@ usage: python benchmarks/stack_bench.py SCENARIO [--duration S]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from formation_ctrl.core.scenario import load_scenario
-
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = ROOT / 'scripts'
-DONE = re.compile(
-    r'run complete: t = ([\d.]+) s, (\d+) steps in ([\d.]+) s wall \((\d+) steps/s, '
-    r'real-time factor ([\d.]+)\)'
-)
+from formation_ctrl.core.errors import FormationError
+from formation_ctrl.launch.spec import StackSpec, processes
+from formation_ctrl.launch.summary import read_summary
+from formation_ctrl.launch.supervisor import Supervisor
 
 
 def cpu_seconds(pid: int) -> float:
@@ -40,76 +37,60 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def wait_for_line(path: Path, text: str, proc: subprocess.Popen, timeout: float) -> None:
+def wait_for_line(path: Path, text: str, proc: subprocess.Popen[bytes], timeout: float) -> None:
     """Poll a log file for a line (benchmark plumbing; tests wait on topics instead)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if path.exists() and text in path.read_text(errors='replace'):
             return
         if proc.poll() is not None:
-            raise RuntimeError(f'{proc.args[0]} exited early:\n{path.read_text()[-2000:]}')
+            raise RuntimeError(f'{path.stem} exited early:\n{path.read_text()[-2000:]}')
         time.sleep(0.02)
     raise RuntimeError(f'no "{text}" in {path} within {timeout} s')
 
 
 def run(scenario_path: Path, duration: float) -> dict:
-    scenario = load_scenario(scenario_path)
     logs = Path(tempfile.mkdtemp(prefix='stack-bench-'))
-    procs: dict[str, subprocess.Popen] = {}
-
-    def start(name: str, argv: list[str]) -> None:
-        with open(logs / f'{name}.log', 'wb') as log:
-            procs[name] = subprocess.Popen(
-                argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
-            )
-
+    spec = StackSpec.create(
+        scenario_path,
+        lockstep=True,
+        duration=duration,
+        rate=0.0,
+        record=False,
+        logs=logs,
+        summary=logs / 'summary.json',
+        params=['sim:progress_period:=0.0'],
+    )
+    # Nothing to show while it runs: every node writes its log file directly.
+    procs = [dataclasses.replace(p, terminal=False) for p in processes(spec)]
+    with Supervisor(procs, prog='stack_bench') as supervisor:
+        supervisor.start()
+        pids = {name: child.proc.pid for name, child in supervisor.children.items()}
+        wait_for_line(logs / 'sim.log', 'the run starts', supervisor.children['sim'].proc, 120)
+        cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        supervisor.watch()
+        cpu1 = {name: cpu_seconds(pid) for name, pid in pids.items() if name != 'sim'}
+        result = supervisor.stop()
+    if result.code != 0:
+        raise RuntimeError(f'the run failed (exit {result.code}); logs in {logs}')
+    cpu1['sim'] = result.exits['sim'].cpu
     try:
-        start(
-            'virtual_center',
-            [str(SCRIPTS / 'virtual_center.sh'), str(scenario_path), '--lockstep'],
-        )
-        for i in scenario.robot_ids:
-            start(
-                f'controller{i}',
-                [str(SCRIPTS / 'controller.sh'), str(scenario_path), str(i), '--lockstep'],
-            )
-        start(
-            'sim',
-            [
-                str(SCRIPTS / 'sim.sh'), str(scenario_path), '--lockstep',
-                '--param', 'real_time_factor:=0.0', '--param', f'duration:={float(duration)}',
-                '--param', 'progress_period:=0.0',
-            ],
-        )  # fmt: skip
-        sim = procs['sim']
-        wait_for_line(logs / 'sim.log', 'the run starts', sim, 120)
-        cpu0 = {name: cpu_seconds(p.pid) for name, p in procs.items()}
-        wait_for_line(logs / 'sim.log', 'run complete', sim, 3600)
-        cpu1 = {name: cpu_seconds(p.pid) for name, p in procs.items()}
-        sim.wait(timeout=30)
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(2)
-        for p in procs.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-    match = DONE.search((logs / 'sim.log').read_text())
-    if match is None:
-        raise RuntimeError(f'no timing line in {logs / "sim.log"}')
-    steps = int(match.group(2))
-    wall = float(match.group(3))
+        summary = read_summary(logs / 'summary.json')
+    except FormationError as err:
+        raise RuntimeError(str(err)) from err
+    if summary is None:
+        raise RuntimeError(f'the simulator wrote no summary; logs in {logs}')
+    steps = summary['steps']
+    wall = summary['wall_time']
     cpu = {name: cpu1[name] - cpu0[name] for name in cpu0}
     return {
         'benchmark': 'stack_lockstep',
-        'scenario': scenario.name,
-        'robots': len(scenario.robot_ids),
+        'scenario': spec.scenario.name,
+        'robots': len(spec.robot_ids),
         'steps': steps,
         'seconds': wall,
         'steps_per_s': round(steps / wall, 1),
-        'real_time_factor': round(float(match.group(1)) / wall, 2),
+        'real_time_factor': round(summary['sim_time'] / wall, 2),
         'cpu_ms_per_step': round(1000 * sum(cpu.values()) / steps, 3),
         'cpu_ms_per_step_by_node': {k: round(1000 * v / steps, 3) for k, v in sorted(cpu.items())},
     }
@@ -122,7 +103,7 @@ def main() -> None:
     args = parser.parse_args()
     try:
         print(json.dumps(run(args.scenario.resolve(), args.duration)))
-    except RuntimeError as err:
+    except (RuntimeError, FormationError) as err:
         print(f'stack_bench: {err}', file=sys.stderr)
         sys.exit(1)
 

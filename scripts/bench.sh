@@ -32,14 +32,20 @@ echo
 
 ten=$root/config/ten_robots_ring.yaml
 iva=$root/config/paper_tracking_connected.yaml
-steps3=$(python -c "print(round($duration * 200))")
-steps10=$(python -c "print(round($duration * 100))")
+half=$(python -c "print($duration / 2)")
+# The bare chain runs as many steps as the stack does in S seconds at the scenario's rate.
+steps_in() {
+  python -c 'import sys; from formation_ctrl.core.scenario import load_scenario
+print(round(float(sys.argv[2]) * load_scenario(sys.argv[1]).control_rate))' "$1" "$2"
+}
+steps3=$(steps_in "$iva" "$duration")
+steps10=$(steps_in "$ten" "$half")
 for round in $(seq "$repeat"); do
   echo "round $round of $repeat ..." >&2
   python "$root/benchmarks/bare_chain.py" --scenario "$iva" --steps "$steps3" >> "$out"
   python "$root/benchmarks/stack_bench.py" "$iva" --duration "$duration" >> "$out"
   python "$root/benchmarks/bare_chain.py" --scenario "$ten" --steps "$steps10" >> "$out"
-  python "$root/benchmarks/stack_bench.py" "$ten" --duration "$(python -c "print($duration / 2)")" >> "$out"
+  python "$root/benchmarks/stack_bench.py" "$ten" --duration "$half" >> "$out"
 done
 python - "$out" <<'PY'
 import json, statistics, sys
