@@ -277,7 +277,7 @@ def declared_parameters(path: Path) -> set[str]:
         called = func.id if isinstance(func, ast.Name) else getattr(func, 'attr', '')
         first = node.args[0]
         if called in {'Param', 'declare_parameter'} | aliases and isinstance(first, ast.Constant):
-            names.add(first.value)
+            names.add(str(first.value))
     return names
 
 
