@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -11,15 +13,20 @@ from typing import Any
 import numpy as np
 import pytest
 
-from formation_ctrl.core.control_law import Coupling
+from formation_ctrl.core.control_law import Coupling, RobotGains, error_jacobian
 from formation_ctrl.core.errors import ExpressionError, ScenarioError
 from formation_ctrl.core.scenario import (
     MIN_DESIRED_SPEED,
+    PeriodAnalysis,
+    _check_period,
     check_period,
     fastest_mode,
     load_scenario,
     max_stable_period,
     parse_scenario,
+    period_analysis,
+    read_scenario_text,
+    scenario_digest,
 )
 from formation_ctrl.core.timebase import step_time
 
@@ -50,6 +57,14 @@ def _delete(path: str) -> Mutation:
         for key in keys[:-1]:
             node = node[key]
         del node[keys[-1]]
+
+    return mutate
+
+
+def _all(*mutations: Mutation) -> Mutation:
+    def mutate(data: dict[str, Any]) -> None:
+        for m in mutations:
+            m(data)
 
     return mutate
 
@@ -234,6 +249,43 @@ INVALID: list[tuple[str, Mutation, str]] = [
     ('inf rate', _set('control_rate', math.inf), r'control_rate: number must be finite'),
     ('zero duration', _set('duration', 0), r'duration: duration must be > 0'),
     ('negative rate', _set('control_rate', -200.0), r'control_rate: control rate must be > 0'),
+    ('tiny rate', _set('control_rate', 1e-300), r'control_rate: control rate must be within'),
+    ('huge rate', _set('control_rate', 1e300), r'control_rate: control rate must be within'),
+    (
+        'duration overflowing the step count',
+        _set('duration', 1e308),
+        r'duration: 1e\+308 s x 200 Hz x 3 robots exceeds 2e\+07 robot-steps',
+    ),
+    ('huge integer duration', _set('duration', 10**400), r'duration: number too large \(got'),
+    ('bool duration', _set('duration', True), r'duration: expected a number \(got True\)'),
+    ('bool gain', _set('robots[0].gains.c_xe', False), r'robots\[0\]\.gains\.c_xe: expected a'),
+    ('huge gain', _set('edges[0].c_y', 1e300), r'edges\[0\]\.c_y: gain must be <= 1e\+06'),
+    (
+        'huge heading',
+        _set('robots[0].initial_pose', [0.0, 0.0, 1e308]),
+        r'robots\[0\]\.initial_pose\[2\]: \|value\| must be <= 1e\+06',
+    ),
+    (
+        'huge VC heading',
+        _set('virtual_centre.theta', 1e308),
+        r'virtual_centre\.theta: value 1e\+308 at t = 0 s exceeds the limit 1e\+06',
+    ),
+    (
+        'huge VC speed',
+        _set('virtual_centre.x', '1e7*t'),
+        r'virtual_centre\.x: .* exceeds the limit 1e\+06',
+    ),
+    ('huge id', _set('robots[0].id', 10**400), r'robots\[0\]\.id: robot ids must be'),
+    (
+        'non-smooth expression',
+        _set('robots[1].offset.x', 'sqrt((t - 10)**2)'),
+        r'robots\[1\]\.offset\.x: not smooth: sympy rewrites it as .*Abs\(t - 10\)',
+    ),
+    (
+        'deeply nested expression',
+        _set('virtual_centre.y', 'sin(' * 40 + 't' + ')' * 40),
+        r'virtual_centre\.y: expression nested deeper than 32 levels',
+    ),
     ('string duration', _set('duration', '60'), r"duration: expected a number \(got '60'\)"),
     (
         'nan pose',
@@ -285,16 +337,33 @@ INVALID: list[tuple[str, Mutation, str]] = [
     ('string literal', _set('virtual_centre.y', "'0.5'"), r"virtual_centre\.y: constant '0\.5'"),
     ('list value', _set('virtual_centre.y', [0.5]), r'virtual_centre\.y: expected a number'),
     (
-        'desired speed near zero',
-        _set('virtual_centre.x', '3*sin(0.13*t - pi/2) + 3.5 - 0.37*t'),
-        r'robots\[0\] \(id 1\): desired speed v\^d = [0-9.e-]+ m/s at t = [0-9.]+ s is below 0\.05'
-        r' m/s',
+        'desired speed reaching zero',
+        _all(
+            _set('virtual_centre.x', '0.4*t - 0.02*t**2'),
+            _set('virtual_centre.y', 0.5),
+            _set('virtual_centre.theta', 0),
+        ),
+        r'robots\[0\] \(id 1\): desired speed v\^d = [0-9.e-]+ m/s at t = 10 s comes within '
+        r'min_desired_speed = 0\.01 m/s of zero',
     ),
     (
-        'robot moves backwards in the VC frame',
-        _set('virtual_centre.theta', '0.13*t + pi/2'),
-        r'robots\[0\] \(id 1\): desired velocity points backwards .* at t = 0\.000 s',
+        'desired speed dipping between two control steps',
+        _all(
+            _set('virtual_centre.x', '0.2*(t - 10.0025)**2'),
+            _set('virtual_centre.y', 0.5),
+            _set('virtual_centre.theta', 0),
+            _set('min_desired_speed', 0.0005),
+        ),
+        r'robots\[0\] \(id 1\): desired speed v\^d may dip to [0-9.e-]+ m/s between '
+        r't = 10 and 10\.005 s',
     ),
+    (
+        'desired heading turning too fast for the period',
+        _set('virtual_centre.theta', '200*t'),
+        r'robots\[0\] \(id 1\): the desired heading turns too fast for the control period',
+    ),
+    ('min_desired_speed zero', _set('min_desired_speed', 0), r'min_desired_speed: must be'),
+    ('min_desired_speed a bool', _set('min_desired_speed', True), r'min_desired_speed: expected'),
     (
         'perturbation of an unknown robot',
         _set('perturbations[0].robot', 4),
@@ -366,8 +435,16 @@ def test_yaml_nan_and_inf_are_rejected(tmp_path: Path) -> None:
         load_scenario(path)
 
 
-def test_the_desired_speed_threshold_is_documented() -> None:
-    assert MIN_DESIRED_SPEED == 0.05
+def test_the_desired_speed_threshold_defaults_to_one_centimetre_per_second(
+    tracking_mapping: dict,
+) -> None:
+    assert MIN_DESIRED_SPEED == 0.01
+    assert parse_scenario(tracking_mapping, SOURCE).min_desired_speed == 0.01
+    tracking_mapping['min_desired_speed'] = 0.3
+    assert parse_scenario(tracking_mapping, SOURCE).min_desired_speed == 0.3
+    tracking_mapping['min_desired_speed'] = 0.36  # IV-A's desired speeds dip to 0.345 m/s
+    with pytest.raises(ScenarioError, match=r'within min_desired_speed = 0\.36 m/s of zero'):
+        parse_scenario(tracking_mapping, SOURCE)
 
 
 @pytest.mark.parametrize(
@@ -405,3 +482,335 @@ def test_the_paper_mapping_helper_returns_fresh_copies() -> None:
     a = paper_mapping('paper_tracking_connected')
     a['robots'].clear()
     assert paper_mapping('paper_tracking_connected')['robots']
+
+
+# --- the desired heading is continued along time: cases the theorems cover ----------------------
+
+ACCEPTED: dict[str, dict[str, Any]] = {
+    'a centre driving backwards': {
+        'virtual_centre': {'x': '5 - 0.3*t', 'y': 0.5, 'theta': 0},
+    },
+    'a formation rotating relative to its figure-eight path': {
+        'virtual_centre': {'x': '4*sin(0.1*t)', 'y': '2*sin(0.2*t)', 'theta': '0.25*t'},
+    },
+    'a 0.03 m/s line': {
+        'virtual_centre': {'x': '0.03*t', 'y': 0, 'theta': 0},
+    },
+    'a centre spinning in place with the robots on a circle around it': {
+        'virtual_centre': {'x': 1.0, 'y': 1.0, 'theta': '0.2*t'},
+    },
+}
+
+
+def _accepted(tracking_mapping: dict, case: str) -> dict:
+    tracking_mapping['virtual_centre'] = dict(ACCEPTED[case]['virtual_centre'])
+    return tracking_mapping
+
+
+def _heading_is_the_continued_velocity_angle(sc: Any, times: np.ndarray) -> None:
+    for robot in sc.robots:
+        thetas = np.array([sc.desired_state(robot.id, float(t)).theta for t in times])
+        velocities = np.array([sc.desired_state(robot.id, float(t)).velocity for t in times])
+        speeds = np.hypot(velocities[:, 0], velocities[:, 1])
+        np.testing.assert_allclose(np.cos(thetas), velocities[:, 0] / speeds, atol=1e-12)
+        np.testing.assert_allclose(np.sin(thetas), velocities[:, 1] / speeds, atol=1e-12)
+        assert np.max(np.abs(np.diff(thetas))) < 0.1  # no 2 pi jumps
+
+
+@pytest.mark.parametrize('case', ACCEPTED)
+def test_scenarios_the_theorems_cover_load_with_a_continuous_desired_heading(
+    tracking_mapping: dict, case: str
+) -> None:
+    sc = parse_scenario(_accepted(tracking_mapping, case), SOURCE)
+    assert sc.warnings == ()
+    _heading_is_the_continued_velocity_angle(sc, np.linspace(0.0, sc.duration, 521))
+
+
+@pytest.mark.parametrize('case', [c for c in ACCEPTED if 'line' not in c])
+def test_a_robot_moving_backwards_in_the_centre_frame_is_no_longer_refused(
+    tracking_mapping: dict, case: str
+) -> None:
+    sc = parse_scenario(_accepted(tracking_mapping, case), SOURCE)
+    times = sc.validation_times()
+    forward = [sc.sample_desired(r.id, times).forward for r in sc.robots]
+    assert min(float(np.min(f)) for f in forward) <= 0.0  # the old heading-branch refusal
+
+
+def test_the_printed_iv_a_case_loads_and_moves_backwards_in_the_centre_frame_at_t0() -> None:
+    sc = load_scenario(CONFIG / 'paper_tracking_connected_printed.yaml')
+    twin = load_scenario(CONFIG / 'paper_tracking_disconnected_printed.yaml')
+    assert twin.edges == () and twin.robot_ids == sc.robot_ids
+    ref = sc.virtual_centre.reference(0.0)
+    np.testing.assert_allclose(ref.position, [0.5, 0.5], atol=1e-15)
+    np.testing.assert_allclose(ref.velocity, [0.0, 0.39], atol=1e-15)  # +y, heading -y
+    for robot in sc.robots:
+        assert sc.sample_desired(robot.id, np.array([0.0])).forward[0] < 0.0
+    _heading_is_the_continued_velocity_angle(sc, np.linspace(0.0, 60.0, 1201))
+    assert max_stable_period(sc) * 1e3 == pytest.approx(5.365, rel=2e-3)
+
+
+def test_the_first_desired_heading_is_the_centre_relative_one_of_the_old_formula() -> None:
+    for name in PAPER_CASES:
+        sc = load_scenario(CONFIG / f'{name}.yaml')
+        for robot in sc.robots:
+            old = sc.sample_desired(robot.id, np.array([0.0])).theta[0]
+            assert sc.desired_state(robot.id, 0.0).theta == pytest.approx(old, abs=1e-12)
+
+
+@pytest.mark.parametrize('name', [*PAPER_CASES, 'ten_robots_ring'])
+def test_existing_scenarios_keep_the_desired_heading_of_the_centre_relative_formula(
+    name: str,
+) -> None:
+    sc = load_scenario(CONFIG / f'{name}.yaml')
+    times = sc.validation_times()[::50]
+    for robot in sc.robots:
+        old = sc.sample_desired(robot.id, times).theta
+        new = [sc.desired_state(robot.id, float(t)).theta for t in times]
+        np.testing.assert_allclose(new, old, rtol=0, atol=1e-12)
+
+
+def test_the_trajectories_are_checked_at_every_control_step(tracking_mapping: dict) -> None:
+    sc = parse_scenario(tracking_mapping, SOURCE)
+    times = sc.validation_times()
+    assert times.size == sc.step_count + 1 == 26 * 200 + 1
+    assert times[1] == step_time(1, sc.period_ns) and times[-1] == 26.0
+
+
+# --- hypotheses lost: warned, not silent ------------------------------------------------------
+
+
+def _gains(data: dict, robot: int, **gains: float) -> dict:
+    data['robots'][robot]['gains'].update(gains)
+    return data
+
+
+def test_the_paper_cases_and_the_ring_lose_no_hypothesis() -> None:
+    for name in (*PAPER_CASES, 'ten_robots_ring', 'paper_tracking_connected_printed'):
+        assert load_scenario(CONFIG / f'{name}.yaml').warnings == ()
+
+
+@pytest.mark.parametrize(('zero', 'other', 'value'), [('c_xe', 'c_ye', 30), ('c_ye', 'c_xe', 5)])
+def test_one_tracking_axis_zero_warns_that_theorem_3_1_is_lost_and_what_still_holds(
+    tracking_mapping: dict, zero: str, other: str, value: int
+) -> None:
+    sc = parse_scenario(_gains(tracking_mapping, 0, **{zero: 0.0}), SOURCE)
+    (warning,) = sc.warnings
+    assert warning.startswith(
+        f'{SOURCE}: robots[0].gains (id 1): {zero} = 0 but {other} = {value}'
+    )
+    assert 'outside Theorem 3.1 (needs c_xe > 0 and c_ye > 0 for every robot)' in warning
+    assert 'still guaranteed' in warning and 'V never increases' in warning
+    # Robot 1 is coupled to tracking robots along both axes: everything still tracks.
+    assert 'along x: e -> 0 for every robot; along y: e -> 0 for every robot' in warning
+    assert len(warning) < 1024
+
+
+def test_without_coupling_a_lost_tracking_axis_leaves_that_robot_without_convergence(
+    mapping_of: Callable[[str], dict],
+) -> None:
+    data = _gains(mapping_of('paper_tracking_disconnected'), 0, c_xe=0.0)
+    (warning,) = parse_scenario(data, SOURCE).warnings
+    assert 'along x: e -> 0 for robots 2, 3; no convergence of e for robots 1' in warning
+
+
+def test_robots_without_tracking_gains_among_tracking_ones_are_warned(
+    tracking_mapping: dict,
+) -> None:
+    (warning,) = parse_scenario(_gains(tracking_mapping, 2, c_xe=0, c_ye=0), SOURCE).warnings
+    assert 'robots[2].gains (id 3): C^e = 0 for robots 3 while others track' in warning
+    assert 'e -> 0 for every robot' in warning  # robot 3 hangs on robot 2
+
+
+def test_an_edge_with_one_axis_zero_under_the_coordination_law_loses_theorem_3_2(
+    mapping_of: Callable[[str], dict],
+) -> None:
+    data = mapping_of('paper_coordination_connected')
+    data['edges'][0]['c_x'] = 0.0
+    (warning,) = parse_scenario(data, SOURCE).warnings
+    assert warning.startswith(f'{SOURCE}: edges[0] (1-2): c_x = 0 but c_y = 120: outside')
+    assert 'Theorem 3.2 (needs c_ij^x > 0 and c_ij^y > 0' in warning
+    assert 'along x: equal e (coordination) within {2, 3}; no convergence of e for robots 1' in (
+        warning
+    )
+    assert 'along y: equal e (coordination) within {1, 2, 3}' in warning
+
+
+def test_an_edge_with_one_axis_zero_is_fine_under_theorem_3_1(tracking_mapping: dict) -> None:
+    tracking_mapping['edges'][0]['c_x'] = 0.0
+    assert parse_scenario(tracking_mapping, SOURCE).warnings == ()
+
+
+# --- total validation: files, YAML, sizes ---------------------------------------------------
+
+
+def _file(tmp_path: Path, content: str | bytes, name: str = 'case.yaml') -> Path:
+    path = tmp_path / name
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content, encoding='utf-8')
+    return path
+
+
+def _refused(path: Path | str, match: str) -> str:
+    start = time.perf_counter()
+    with pytest.raises(ScenarioError, match=match) as caught:
+        load_scenario(path)
+    assert time.perf_counter() - start < 5.0
+    message = str(caught.value)
+    assert message.startswith(f'{path}: ') and len(message) < 1024
+    return message
+
+
+BOMB = '\n'.join(
+    ['a0: &a0 [x, x, x, x, x, x, x, x, x]']
+    + [f'a{k}: &a{k} [' + ', '.join([f'*a{k - 1}'] * 9) + ']' for k in range(1, 10)]
+)
+
+
+@pytest.mark.parametrize(
+    ('content', 'match'),
+    [
+        (b'\xff\xfeformat_version: 1\n', r'not UTF-8 text \(byte 0xff at offset 0\)'),
+        (b'name: "caf\xe9"\n', r'not UTF-8 text \(byte 0xe9 at offset 10\)'),
+        ('[' * 5000 + ']' * 5000, r'invalid YAML \(.*exceeded maximum nesting depth'),
+        ('[' * 40 + ']' * 40, r'YAML nested deeper than 32 levels'),
+        (''.join(f'{" " * k}a:\n' for k in range(60)) + ' ' * 60 + 'b: 1\n', r'nested deeper'),
+        (BOMB, r'YAML has more than 200000 nodes with its aliases expanded'),
+        ('a: &a [1, *a]\n', r'YAML alias \*a refers to a node that contains it'),
+        ('a: *nothing\n', r'invalid YAML \(found undefined alias at line 1, column 4\)'),
+        ('a: 1\n---\nb: 2\n', r'invalid YAML \(expected a single document'),
+        ('a: !!python/object:os.system {}\n', r'invalid YAML'),
+        ('format_version: 1\x00\n', r'invalid YAML'),
+    ],
+    ids=[
+        'BOM of UTF-16',
+        'Latin-1 text',
+        'very deep flow nesting',
+        'deep flow nesting',
+        'deep block nesting',
+        'alias bomb',
+        'recursive alias',
+        'undefined alias',
+        'two documents',
+        'python tag',
+        'NUL byte',
+    ],
+)
+def test_hostile_files_are_refused_quickly_with_a_short_message(
+    tmp_path: Path, content: str | bytes, match: str
+) -> None:
+    _refused(_file(tmp_path, content), match)
+
+
+def test_a_small_alias_bomb_under_a_key_gives_a_short_message(tmp_path: Path) -> None:
+    text = (CONFIG / 'paper_tracking_connected.yaml').read_text(encoding='utf-8')
+    bomb = '\n'.join(line for line in BOMB.splitlines()[:5])  # 9**4 = 6561 leaves
+    text = bomb.replace('a0:', 'x0:', 1) + '\n' + text.replace('edges:', 'edges: *a4\nold:', 1)
+    message = _refused(_file(tmp_path, text), r'unknown key|edges')
+    assert len(message) < 300
+
+
+def test_special_files_directories_and_huge_files_are_refused(tmp_path: Path) -> None:
+    _refused('/dev/zero', r'not a regular file')
+    _refused(tmp_path, r'not a regular file')
+    _refused(_file(tmp_path, 'a' * (3 * 1024 * 1024)), r'file larger than 2097152 bytes')
+
+
+def test_a_bool_is_never_a_number(tmp_path: Path) -> None:
+    text = (CONFIG / 'paper_tracking_connected.yaml').read_text(encoding='utf-8')
+    _refused(
+        _file(tmp_path, text.replace('c_theta: 0.5', 'c_theta: yes', 1)), r'expected a number'
+    )
+    _refused(
+        _file(tmp_path, text.replace('duration: 60.0', 'duration: true')), r'duration: expected'
+    )
+
+
+def test_a_huge_integer_literal_in_yaml_is_a_short_error(tmp_path: Path) -> None:
+    text = (CONFIG / 'paper_tracking_connected.yaml').read_text(encoding='utf-8')
+    huge = '9' * 3000
+    message = _refused(
+        _file(tmp_path, text.replace('- id: 1', f'- id: {huge}', 1)), r'robots\[0\]\.id: robot ids'
+    )
+    assert len(message) < 300
+
+
+def test_a_period_bound_that_is_not_a_number_fails(tracking_mapping: dict) -> None:
+    sc = parse_scenario(tracking_mapping, SOURCE)
+    with pytest.raises(ScenarioError, match=r'control period 5 ms is too long'):
+        _check_period(sc, sc.period_ns, PeriodAnalysis(math.nan, math.nan, 1), 'control_rate')
+    huge = RobotGains(1e308, 1e308, 1.0)
+    robots = tuple(dataclasses.replace(r, gains=huge) for r in sc.robots)
+    broken = dataclasses.replace(sc, robots=robots)
+    with pytest.raises(
+        ScenarioError, match=r'gains: the (linearised closed loop|period bound) is'
+    ):
+        period_analysis(broken)
+
+
+# --- validated once: digests and trusted loads -----------------------------------------------
+
+
+def test_the_digest_is_a_sha256_of_the_text_and_the_validator_version() -> None:
+    text = (CONFIG / 'paper_tracking_connected.yaml').read_text(encoding='utf-8')
+    digest = scenario_digest(text)
+    assert re.fullmatch(r'[0-9a-f]{64}', digest)
+    assert scenario_digest(text) == digest != scenario_digest(text + ' ')
+    assert load_scenario(CONFIG / 'paper_tracking_connected.yaml').digest == digest
+
+
+def test_a_trusted_load_skips_the_trajectory_and_period_checks_but_gives_the_same_scenario() -> (
+    None
+):
+    path = CONFIG / 'paper_tracking_connected.yaml'
+    full = load_scenario(path)
+    trusted = load_scenario(path, trusted_digest=full.digest)
+    assert trusted.trusted and not full.trusted
+    assert 'tracks' not in trusted._cache and 'period' not in trusted._cache
+    for robot in full.robots:
+        for t in (0.0, 12.345, 59.99):
+            a, b = full.desired_state(robot.id, t), trusted.desired_state(robot.id, t)
+            assert (a.theta, a.v, a.omega) == (b.theta, b.v, b.omega)
+            np.testing.assert_array_equal(a.position, b.position)
+    np.testing.assert_array_equal(
+        full.heading_track(2).headings, trusted.heading_track(2).headings
+    )
+    assert max_stable_period(trusted) == max_stable_period(full)  # computed on demand
+
+
+def test_a_digest_of_other_text_means_a_full_validation(tmp_path: Path) -> None:
+    text = (CONFIG / 'paper_tracking_connected.yaml').read_text(encoding='utf-8')
+    path = _file(tmp_path, text.replace('control_rate: 200.0', 'control_rate: 100.0'))
+    with pytest.raises(ScenarioError, match=r'control_rate: control period 10 ms is too long'):
+        load_scenario(path, trusted_digest=scenario_digest(text))
+    # With the file's own digest the caller vouches for it: the expensive checks are skipped.
+    assert load_scenario(path, trusted_digest=scenario_digest(read_scenario_text(path))).trusted
+
+
+def test_a_trusted_load_still_parses_and_type_checks_everything(tmp_path: Path) -> None:
+    text = (CONFIG / 'paper_tracking_connected.yaml').read_text(encoding='utf-8')
+    bad = text.replace('c_ye: 29.0', "c_ye: 'many'")
+    path = _file(tmp_path, bad)
+    with pytest.raises(ScenarioError, match=r'robots\[2\]\.gains\.c_ye: expected a number'):
+        load_scenario(path, trusted_digest=scenario_digest(bad))
+
+
+# --- the period bound ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('name', ['paper_tracking_connected', 'paper_coordination_connected'])
+def test_the_period_bound_equals_evaluating_the_spectrum_at_every_control_step(name: str) -> None:
+    sc = load_scenario(CONFIG / f'{name}.yaml')
+    headings = np.stack([sc.heading_track(i).headings for i in sc.robot_ids], axis=1)
+    speeds = np.array(
+        [float(np.max(sc.sample_desired(i, sc.validation_times()).v)) for i in sc.robot_ids]
+    )
+    jac = error_jacobian(headings, np.broadcast_to(speeds, headings.shape), sc.gains, sc.edges)
+    size = np.abs(np.linalg.eigvals(jac))
+    lam = np.linalg.eigvals(jac)[size > 1e-6 * size.max()]
+    exact = float(np.min(2 * np.maximum(-lam.real, 0) / np.abs(lam) ** 2))
+    analysis = period_analysis(sc)
+    assert analysis.limit == pytest.approx(exact, rel=1e-4)
+    assert analysis.rho == pytest.approx(float(size.max()), rel=1e-4)
+    assert analysis.checkpoints < sc.step_count / 100  # far fewer spectra than steps

@@ -309,16 +309,21 @@ def error_jacobian(
             lap[axis, b, b] += gain
             lap[axis, a, b] -= gain
             lap[axis, b, a] -= gain
+    batch = th.shape[:-1]
     u = np.stack((np.cos(th), np.sin(th)), axis=-1)  # (..., N, 2)
     u_perp = np.stack((-np.sin(th), np.cos(th)), axis=-1)
-    jac = np.zeros((*th.shape[:-1], 3 * n, 3 * n))
-    for i in range(n):
-        for j in range(n):
-            block = np.array((lap[0, i, j], lap[1, i, j]))  # diagonal of L_ij
-            lu = u[..., i, :] * block  # u_i^T L_ij as a row (..., 2)
-            lp = u_perp[..., i, :] * block  # u_i'^T L_ij
-            jac[..., 3 * i : 3 * i + 2, 3 * j : 3 * j + 2] = -u[..., i, :, None] * lu[..., None, :]
-            jac[..., 3 * i + 2, 3 * j : 3 * j + 2] = -vd[..., i, None] * lp
-        jac[..., 3 * i : 3 * i + 2, 3 * i + 2] = vd[..., i, None] * u_perp[..., i, :]
-        jac[..., 3 * i + 2, 3 * i + 2] = -gains[i].c_theta
+    lap_t = lap.transpose(1, 2, 0)  # [i, j, axis] = diagonal of L_ij
+    blocks = np.zeros((*batch, n, 3, n, 3))
+    # d e_i / d e_j = -u_i u_i^T L_ij: [i, a, j, b] = -u_ia u_ib L_ij[b]
+    blocks[..., :2, :, :2] = -u[..., :, :, None, None] * (
+        u[..., :, None, None, :] * lap_t[:, None, :, :]
+    )
+    # d theta_e_i / d e_j = -v_i^d u_i'^T L_ij: [i, j, b] = -v_i u'_ib L_ij[b]
+    blocks[..., 2, :, :2] = -vd[..., :, None, None] * (u_perp[..., :, None, :] * lap_t)
+    jac = blocks.reshape(*batch, 3 * n, 3 * n)
+    idx = np.arange(n)
+    rows = 3 * idx[:, None] + np.arange(2)  # (N, 2): e_x, e_y of robot i
+    jac[..., rows, (3 * idx + 2)[:, None]] = vd[..., :, None] * u_perp  # d e_i / d theta_e_i
+    c_theta = np.array([g.c_theta for g in gains], dtype=np.float64)
+    jac[..., 3 * idx + 2, 3 * idx + 2] = -c_theta
     return jac

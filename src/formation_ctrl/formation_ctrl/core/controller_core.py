@@ -35,7 +35,13 @@ from formation_ctrl.core.control_law import (
 )
 from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.scenario import Scenario
-from formation_ctrl.core.trajectory import DesiredState, Offset, Reference, desired_state
+from formation_ctrl.core.trajectory import (
+    DesiredState,
+    HeadingTrack,
+    Offset,
+    Reference,
+    desired_state,
+)
 
 __all__ = [
     'Command',
@@ -137,7 +143,10 @@ class ControllerConfig:
     unwrapped to; ``stale_after`` [s]: a neighbour whose latest tracking error is older than
     this (relative to the robot's own state) is treated as absent (its coupling term drops out
     of mu_i); ``limits`` optional actuator limits applied after the law; ``links`` optional
-    injected delay and loss on the incoming neighbour links.
+    injected delay and loss on the incoming neighbour links; ``heading`` the robot's desired
+    heading continued along time (:class:`~formation_ctrl.core.trajectory.HeadingTrack`, built
+    from the scenario exactly as the reference simulator's); without it the desired heading is
+    the VC-relative branch (only correct while the robot moves forwards in the VC frame).
     """
 
     robot_id: int
@@ -150,6 +159,7 @@ class ControllerConfig:
     stale_after: float = 0.25
     limits: Limits = Limits()
     links: LinkImpairment = LinkImpairment()
+    heading: HeadingTrack | None = None
 
     @classmethod
     def from_scenario(
@@ -179,6 +189,7 @@ class ControllerConfig:
             stale_after=stale_after,
             limits=limits if limits is not None else Limits(),
             links=links if links is not None else LinkImpairment(),
+            heading=scenario.heading_track(robot_id),
         )
 
     @property
@@ -234,9 +245,15 @@ def extrapolate_reference(ref: Reference, dt: float) -> Reference:
     )
 
 
-def desired_from_reference(ref: Reference, offset: Offset, t: float) -> DesiredState:
-    """Robot i's desired state at time t [s] from the VC reference at t and its own offset."""
-    return desired_state(ref, *offset.evaluate(t))
+def desired_from_reference(
+    ref: Reference, offset: Offset, t: float, heading: HeadingTrack | None = None
+) -> DesiredState:
+    """Robot i's desired state at time t [s] from the VC reference at t and its own offset.
+
+    ``heading`` (the robot's :class:`HeadingTrack`) continues the desired heading along time,
+    as in the reference simulator.
+    """
+    return desired_state(ref, *offset.evaluate(t), heading=heading, t=t)
 
 
 class ErrorSample(NamedTuple):
@@ -296,7 +313,7 @@ class RobotController:
         pose = np.array((float(x), float(y), self._unwrap(yaw, predicted)))
         self._last_t = t
         reference = extrapolate_reference(ref, t - ref_t)
-        desired = desired_from_reference(reference, self.config.offset, t)
+        desired = desired_from_reference(reference, self.config.offset, t, self.config.heading)
         e, theta_e = tracking_error(pose, desired, self.config.wrap_heading_error)
         return ErrorSample(step, t, pose, desired, e, theta_e)
 

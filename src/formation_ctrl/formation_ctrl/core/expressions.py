@@ -13,6 +13,21 @@ strings, subscripts, comparisons, ...) is an :class:`~formation_ctrl.core.errors
 The accepted tree is converted node by node to a sympy expression (no ``eval`` of user text),
 differentiated exactly and lambdified to :mod:`math` (scalar evaluation, used per control step)
 and to numpy (vectorised sampling, used by the scenario validation).
+
+Limits (each a clear ExpressionError, never a hang): at most :data:`MAX_EXPRESSION_CHARS`
+characters, :data:`MAX_EXPRESSION_NODES` syntax-tree nodes and :data:`MAX_EXPRESSION_DEPTH`
+levels of nesting; the function and its two derivatives together at most
+:data:`MAX_DERIVATIVE_SIZE` distinct sympy sub-expressions; integer literals of at most
+:data:`MAX_INTEGER_DIGITS` digits. Sympy rewrites some smooth-looking texts into non-smooth
+functions (``sqrt((t - 10)**2)`` is ``Abs(t - 10)``); any function outside the whitelist in the
+rewritten expression (Abs, sign, Heaviside, DiracDelta, Piecewise, Min, Max, floor, ...) is
+refused *before* differentiation, naming it (the law needs two continuous derivatives).
+
+Parsing and compilation are cached by text: equal texts (for example the same offset for many
+robots) share one sympy expression; the compiled :mod:`math`/numpy functions are built on first
+use, so loading a scenario that is trusted (see :func:`formation_ctrl.core.scenario.load_scenario`)
+compiles only what is evaluated. Plain numbers (and numeric texts such as ``'-0.3'``) are
+constant functions without any sympy work.
 """
 
 from __future__ import annotations
@@ -27,9 +42,18 @@ import numpy as np
 import sympy
 from numpy.typing import NDArray
 
-from formation_ctrl.core.errors import ExpressionError
+from formation_ctrl.core.errors import ExpressionError, shorten
 
-__all__ = ['FUNCTIONS', 'TimeFunction', 'is_real_number']
+__all__ = [
+    'FUNCTIONS',
+    'MAX_DERIVATIVE_SIZE',
+    'MAX_EXPRESSION_CHARS',
+    'MAX_EXPRESSION_DEPTH',
+    'MAX_EXPRESSION_NODES',
+    'MAX_INTEGER_DIGITS',
+    'TimeFunction',
+    'is_real_number',
+]
 
 #: The whitelisted functions, by the name used in expressions.
 FUNCTIONS: dict[str, Callable[[sympy.Expr], sympy.Expr]] = {
@@ -46,10 +70,44 @@ FUNCTIONS: dict[str, Callable[[sympy.Expr], sympy.Expr]] = {
     'acos': sympy.acos,
     'atan': sympy.atan,
 }
+#: Longest accepted expression text [characters].
+MAX_EXPRESSION_CHARS = 1000
+#: Most syntax-tree nodes of one expression.
+MAX_EXPRESSION_NODES = 400
+#: Deepest nesting of one expression (calls, operators, parentheses) [levels].
+MAX_EXPRESSION_DEPTH = 32
+#: Most distinct sympy sub-expressions of f, f' and f'' together.
+MAX_DERIVATIVE_SIZE = 5000
+#: Longest integer literal [digits] (larger ones overflow every float evaluation anyway).
+MAX_INTEGER_DIGITS = 300
+#: Parsed texts kept in the cache.
+CACHE_SIZE = 4096
 
 _T = sympy.Symbol('t', real=True)
-_MAX_TEXT = 1000
-_MAX_NODES = 400
+# Classes sympy may produce from whitelisted calls (sqrt is a Pow, exp(x) may print as E**x).
+_SMOOTH_CLASSES: tuple[type, ...] = (
+    sympy.sin,
+    sympy.cos,
+    sympy.tan,
+    sympy.cot,
+    sympy.sec,
+    sympy.csc,
+    sympy.exp,
+    sympy.log,
+    sympy.sinh,
+    sympy.cosh,
+    sympy.tanh,
+    sympy.coth,
+    sympy.sech,
+    sympy.csch,
+    sympy.asin,
+    sympy.acos,
+    sympy.atan,
+    sympy.acot,
+    sympy.asinh,
+    sympy.acosh,
+    sympy.atanh,
+)
 _BINARY: dict[type[ast.operator], Callable[[sympy.Expr, sympy.Expr], sympy.Expr]] = {
     ast.Add: lambda a, b: a + b,
     ast.Sub: lambda a, b: a - b,
@@ -93,7 +151,7 @@ def _describe(node: ast.AST) -> str:
         if isinstance(node, kind):
             return text
     if isinstance(node, ast.Constant):
-        return f'constant {node.value!r}'
+        return f'constant {shorten(node.value, 40)}'
     return f'{type(node).__name__} node'
 
 
@@ -105,7 +163,7 @@ class _Converter:
         self.where = where
 
     def fail(self, why: str) -> ExpressionError:
-        return ExpressionError(f'{self.where}: {why} in expression {self.text!r}')
+        return ExpressionError(f'{self.where}: {why} in expression {shorten(self.text)}')
 
     def convert(self, node: ast.AST) -> sympy.Expr:
         if isinstance(node, ast.Constant):
@@ -117,7 +175,7 @@ class _Converter:
                 return sympy.pi
             if node.id in FUNCTIONS:
                 raise self.fail(f'function {node.id!r} used without a call')
-            raise self.fail(f'name {node.id!r} is not allowed (only t and pi)')
+            raise self.fail(f'name {shorten(node.id, 40)} is not allowed (only t and pi)')
         if isinstance(node, ast.UnaryOp):
             operand = self.convert(node.operand)
             if isinstance(node.op, ast.USub):
@@ -133,8 +191,10 @@ class _Converter:
 
     def constant(self, value: object) -> sympy.Expr:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(f'constant {value!r} is not allowed (only numbers)')
+            raise self.fail(f'constant {shorten(value, 40)} is not allowed (only numbers)')
         if isinstance(value, int):
+            if value.bit_length() > MAX_INTEGER_DIGITS * 3.33:
+                raise self.fail(f'integer literal longer than {MAX_INTEGER_DIGITS} digits')
             return sympy.Integer(value)
         if not math.isfinite(value):
             raise self.fail(f'non-finite number {value!r}')
@@ -154,7 +214,7 @@ class _Converter:
             except _EVAL_ERRORS as exc:
                 raise self.fail(f'constant sub-expression cannot be evaluated ({exc})') from exc
             if not isinstance(folded, float) or not math.isfinite(folded):
-                raise self.fail(f'constant sub-expression evaluates to {folded!r}')
+                raise self.fail(f'constant sub-expression evaluates to {shorten(folded, 40)}')
             return sympy.Float(folded, 17)
         return _BINARY[kind](left, right)
 
@@ -163,18 +223,156 @@ class _Converter:
             raise self.fail(f'call of {_describe(node.func)} is not allowed')
         name = node.func.id
         if name not in FUNCTIONS:
-            raise self.fail(f'call of {name!r} is not allowed (allowed: {", ".join(FUNCTIONS)})')
+            allowed = ', '.join(FUNCTIONS)
+            raise self.fail(f'call of {shorten(name, 40)} is not allowed (allowed: {allowed})')
         if node.keywords or len(node.args) != 1:
             raise self.fail(f'{name} takes exactly one positional argument')
         return FUNCTIONS[name](self.convert(node.args[0]))
 
 
+def _tree_size(tree: ast.AST) -> tuple[int, int]:
+    """``(nodes, depth)`` of an ``ast`` tree, without recursion."""
+    nodes = 0
+    depth = 0
+    stack: list[tuple[ast.AST, int]] = [(tree, 1)]
+    while stack:
+        node, level = stack.pop()
+        nodes += 1
+        depth = max(depth, level)
+        stack.extend((child, level + 1) for child in ast.iter_child_nodes(node))
+    return nodes, depth
+
+
+def _dag_size(exprs: tuple[sympy.Expr, ...], limit: int) -> int:
+    """Number of distinct sub-expressions of ``exprs`` (stops counting above ``limit``)."""
+    seen: set[sympy.Basic] = set()
+    stack: list[sympy.Basic] = list(exprs)
+    while stack and len(seen) <= limit:
+        node = stack.pop()
+        if node in seen:
+            continue
+        seen.add(node)
+        stack.extend(node.args)
+    return len(seen)
+
+
 def _check_expr(expr: sympy.Expr, converter: _Converter) -> None:
+    for func in expr.atoms(sympy.Function):
+        if not isinstance(func, _SMOOTH_CLASSES):
+            name = type(func).__name__
+            raise converter.fail(
+                f'not smooth: sympy rewrites it as {shorten(str(expr), 60)}, which contains '
+                f'{name} (not twice differentiable everywhere; the law needs v^d, omega^d from '
+                'two continuous derivatives)'
+            )
     bad = (sympy.zoo, sympy.oo, -sympy.oo, sympy.nan, sympy.I)
     if any(expr.has(b) for b in bad):
-        raise converter.fail(f'expression is not finite and real (sympy: {expr})')
+        raise converter.fail(f'expression is not finite and real (sympy: {shorten(str(expr))})')
     if not expr.free_symbols <= {_T}:
         raise converter.fail(f'unexpected symbols {sorted(map(str, expr.free_symbols))}')
+
+
+class _Compiled:
+    """The sympy form of one accepted text, its derivatives and (lazily) compiled evaluators."""
+
+    __slots__ = ('expr', 'first', 'second', 'constant', '_scalar', '_all', '_vector')
+
+    def __init__(self, expr: sympy.Expr, first: sympy.Expr, second: sympy.Expr) -> None:
+        self.expr = expr
+        self.first = first
+        self.second = second
+        self.constant: float | None = None
+        if not expr.free_symbols:
+            try:
+                self.constant = float(expr)
+            except _EVAL_ERRORS:
+                self.constant = None
+        self._scalar: Callable[[float], Any] | None = None
+        self._all: Callable[[float], Any] | None = None
+        self._vector: Callable[[NDArray[np.float64]], Any] | None = None
+
+    @classmethod
+    def number(cls, value: float) -> _Compiled:
+        out = cls(sympy.Float(value, 17), sympy.Integer(0), sympy.Integer(0))
+        out.constant = value
+        return out
+
+    def scalar(self) -> Callable[[float], Any]:
+        if self._scalar is None:
+            self._scalar = sympy.lambdify(_T, self.expr, modules='math', cse=True)
+        return self._scalar
+
+    def all(self) -> Callable[[float], Any]:
+        if self._all is None:
+            self._all = sympy.lambdify(
+                _T, (self.expr, self.first, self.second), modules='math', cse=True
+            )
+        return self._all
+
+    def vector(self) -> Callable[[NDArray[np.float64]], Any]:
+        if self._vector is None:
+            self._vector = sympy.lambdify(
+                _T, (self.expr, self.first, self.second), modules='numpy', cse=True
+            )
+        return self._vector
+
+
+_CACHE: dict[str, _Compiled] = {}
+
+
+def _numeric_text(source: str) -> float | None:
+    """The value of a text that is a plain decimal number (e.g. ``'-0.3'``), else None."""
+    text = source.strip()
+    if not text or len(text) > 40 or not all(c in '0123456789+-.eE' for c in text):
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+def _compile(source: str, where: str) -> _Compiled:
+    """Parse, check and differentiate ``source`` (cached by text)."""
+    cached = _CACHE.get(source)
+    if cached is not None:
+        return cached
+    converter = _Converter(source, where)
+    if len(source) > MAX_EXPRESSION_CHARS:
+        raise converter.fail(f'expression longer than {MAX_EXPRESSION_CHARS} characters')
+    number = _numeric_text(source)
+    if number is not None:
+        compiled = _Compiled.number(number)
+    else:
+        try:
+            tree = ast.parse(source.strip(), mode='eval')
+        except SyntaxError as exc:
+            raise converter.fail(f'syntax error ({exc.msg})') from exc
+        except (ValueError, RecursionError, MemoryError) as exc:
+            raise converter.fail(f'cannot be parsed ({type(exc).__name__})') from exc
+        nodes, depth = _tree_size(tree)
+        if nodes > MAX_EXPRESSION_NODES:
+            raise converter.fail(f'expression has more than {MAX_EXPRESSION_NODES} nodes')
+        if depth > MAX_EXPRESSION_DEPTH:
+            raise converter.fail(
+                f'expression nested deeper than {MAX_EXPRESSION_DEPTH} levels ({depth})'
+            )
+        expr = converter.convert(tree.body)
+        _check_expr(expr, converter)
+        first = sympy.diff(expr, _T)
+        second = sympy.diff(first, _T)
+        if _dag_size((expr, first, second), MAX_DERIVATIVE_SIZE) > MAX_DERIVATIVE_SIZE:
+            raise converter.fail(
+                f'too complex: the expression and its two derivatives have more than '
+                f'{MAX_DERIVATIVE_SIZE} distinct sub-expressions'
+            )
+        for derivative in (first, second):
+            _check_expr(derivative, converter)
+        compiled = _Compiled(expr, first, second)
+    if len(_CACHE) >= CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[source] = compiled
+    return compiled
 
 
 class TimeFunction:
@@ -186,64 +384,69 @@ class TimeFunction:
     :class:`ExpressionError` naming the key path and the time.
     """
 
-    __slots__ = ('text', 'where', 'expr', 'first', 'second', '_scalar', '_all', '_vector')
+    __slots__ = ('text', 'where', '_compiled')
 
-    def __init__(self, text: str, where: str, expr: sympy.Expr) -> None:
-        """Use :meth:`parse`; this stores an already checked sympy expression of ``t``."""
+    def __init__(self, text: str, where: str, compiled: _Compiled) -> None:
+        """Use :meth:`parse`; this wraps an already checked expression of ``t``."""
         self.text = text
         self.where = where
-        self.expr = expr
-        self.first = sympy.diff(expr, _T)
-        self.second = sympy.diff(self.first, _T)
-        self._scalar: Callable[[float], Any] = sympy.lambdify(_T, expr, modules='math')
-        self._all: Callable[[float], Any] = sympy.lambdify(
-            _T, (expr, self.first, self.second), modules='math', cse=True
-        )
-        self._vector: Callable[[NDArray[np.float64]], Any] = sympy.lambdify(
-            _T, (expr, self.first, self.second), modules='numpy'
-        )
+        self._compiled = compiled
 
     @classmethod
     def parse(cls, text: str | float, where: str) -> TimeFunction:
         """Parse ``text`` (an expression string, or a real number) into a TimeFunction.
 
         ``where`` is the key path used in error messages (e.g. ``'virtual_centre.x'``).
-        Raises :class:`ExpressionError` for anything outside the whitelist.
+        Raises :class:`ExpressionError` for anything outside the whitelist or the limits.
         """
         if is_real_number(text):
-            value = float(text)
+            try:
+                value = float(text)
+            except OverflowError:
+                raise ExpressionError(f'{where}: number too large {shorten(text)}') from None
             if not math.isfinite(value):
                 raise ExpressionError(f'{where}: non-finite number {value!r}')
             source = repr(int(text)) if isinstance(text, Integral) else repr(value)
-        elif isinstance(text, str):
-            source = text
-        else:
+            return cls(source, where, _Compiled.number(value))
+        if not isinstance(text, str):
             raise ExpressionError(
-                f'{where}: expected a number or an expression string, got {text!r}'
+                f'{where}: expected a number or an expression string, got {shorten(text)}'
             )
-        converter = _Converter(source, where)
-        if len(source) > _MAX_TEXT:
-            raise converter.fail(f'expression longer than {_MAX_TEXT} characters')
-        try:
-            tree = ast.parse(source.strip(), mode='eval')
-        except SyntaxError as exc:
-            raise converter.fail(f'syntax error ({exc.msg})') from exc
-        if sum(1 for _ in ast.walk(tree)) > _MAX_NODES:
-            raise converter.fail(f'expression has more than {_MAX_NODES} nodes')
-        expr = converter.convert(tree.body)
-        _check_expr(expr, converter)
-        return cls(source, where, sympy.sympify(expr))
+        return cls(text, where, _compile(text, where))
+
+    @property
+    def expr(self) -> sympy.Expr:
+        """The function as a sympy expression of ``t``."""
+        return self._compiled.expr
+
+    @property
+    def first(self) -> sympy.Expr:
+        """f' as a sympy expression."""
+        return self._compiled.first
+
+    @property
+    def second(self) -> sympy.Expr:
+        """f'' as a sympy expression."""
+        return self._compiled.second
+
+    @property
+    def constant(self) -> float | None:
+        """The value if f does not depend on t, else None."""
+        return self._compiled.constant
 
     def __repr__(self) -> str:
-        return f'TimeFunction({self.text!r})'
+        return f'TimeFunction({shorten(self.text)})'
 
     def _fail(self, t: float, why: str) -> ExpressionError:
-        return ExpressionError(f'{self.where}: {self.text!r} at t={t!r} s: {why}')
+        return ExpressionError(f'{self.where}: {shorten(self.text, 60)} at t={t!r} s: {why}')
 
     def __call__(self, t: float) -> float:
         """f(t) for a scalar time t [s]."""
+        constant = self._compiled.constant
+        if constant is not None:
+            return constant
         try:
-            value = float(self._scalar(t))
+            value = float(self._compiled.scalar()(t))
         except _EVAL_ERRORS as exc:
             raise self._fail(t, f'cannot be evaluated to a real number ({exc})') from exc
         if not math.isfinite(value):
@@ -252,8 +455,11 @@ class TimeFunction:
 
     def derivatives(self, t: float) -> tuple[float, float, float]:
         """``(f(t), f'(t), f''(t))`` for a scalar time t [s] (units of f, per s, per s^2)."""
+        constant = self._compiled.constant
+        if constant is not None:
+            return constant, 0.0, 0.0
         try:
-            raw = self._all(t)
+            raw = self._compiled.all()(t)
             value, first, second = float(raw[0]), float(raw[1]), float(raw[2])
         except _EVAL_ERRORS as exc:
             raise self._fail(t, f'cannot be evaluated to a real number ({exc})') from exc
@@ -268,18 +474,24 @@ class TimeFunction:
         :class:`ExpressionError` naming the first offending time.
         """
         ts = np.asarray(times, dtype=np.float64)
+        out = np.zeros((3, ts.size), dtype=np.float64)
+        constant = self._compiled.constant
+        if constant is not None:
+            out[0] = constant
+            return out
         with np.errstate(all='ignore'):
             try:
-                raw = self._vector(ts)
+                raw = self._compiled.vector()(ts)
             except _EVAL_ERRORS as exc:
                 raise self._fail(float(ts[0]) if ts.size else 0.0, f'{exc}') from exc
             rows = [np.broadcast_to(np.asarray(r), ts.shape) for r in raw]
-        out = np.empty((3, ts.size), dtype=np.float64)
         for k, row in enumerate(rows):
             bad = ~np.isfinite(row) | (np.imag(row) != 0 if np.iscomplexobj(row) else False)
             if np.any(bad):
                 index = int(np.argmax(bad))
                 what = ('value', 'first derivative', 'second derivative')[k]
-                raise self._fail(float(ts[index]), f'{what} {row[index]!r} is not finite real')
+                raise self._fail(
+                    float(ts[index]), f'{what} {shorten(row[index], 40)} is not finite real'
+                )
             out[k] = np.real(row)
         return out

@@ -7,12 +7,14 @@
   control is computed with exactly the calls a distributed controller node makes::
 
       ref = centre.reference(t_k)
-      desired = desired_state(ref, *offset.evaluate(t_k))
+      desired = desired_state(ref, *offset.evaluate(t_k), heading=track_i, t=t_k)
       e_i, theta_e = tracking_error(pose_i, desired, wrap)
       mu_i = mu(e_i, {j: e_j for the neighbours}, gains, couplings)
       v, omega = control(pose_i, desired, theta_e, mu_i, gains)
 
-  with t_k = step_time(k, period_ns) = (k * period_ns) * 1e-9.
+  with t_k = step_time(k, period_ns) = (k * period_ns) * 1e-9 and track_i =
+  ``scenario.heading_track(i)`` (the desired heading continued along time, a pure function of
+  t: the continuous run's solver may evaluate the right-hand side at any times, in any order).
 
 Both return a :class:`RunResult` sampled at the control-step times.
 """
@@ -126,6 +128,7 @@ class _Law:
         self.scenario = scenario
         self.ids = scenario.robot_ids
         self.offsets = [r.offset for r in scenario.robots]
+        self.tracks = [scenario.heading_track(i) for i in self.ids]
         self.gains = scenario.gains
         self.couplings = [scenario.couplings(i) for i in self.ids]
         self.wrap = scenario.wrap_heading_error
@@ -140,7 +143,7 @@ class _Law:
         errors: dict[int, NDArray[np.float64]] = {}
         heading = []
         for k, rid in enumerate(self.ids):
-            d = desired_state(ref, *self.offsets[k].evaluate(t))
+            d = desired_state(ref, *self.offsets[k].evaluate(t), heading=self.tracks[k], t=t)
             e, th_e = tracking_error(columns[k], d, self.wrap)
             desired.append(d)
             errors[rid] = e

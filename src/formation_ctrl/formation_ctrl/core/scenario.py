@@ -1,29 +1,52 @@
 """Scenario files (YAML, ``format_version: 1``): loading, validation and the sampled-data bound.
 
-A scenario is validated once, when it is loaded; every problem is a
-:class:`~formation_ctrl.core.errors.ScenarioError` whose message names the file, the key path (for
-example ``robots[1].gains.c_theta``) and the offending value. Checked:
+A scenario is validated when it is loaded; every problem is a
+:class:`~formation_ctrl.core.errors.ScenarioError` whose message names the file, the key path
+(for example ``robots[1].gains.c_theta``) and the offending value, shortened by
+:func:`~formation_ctrl.core.errors.shorten` (never the whole value). Nothing else escapes: no
+traceback, no hang, bounded memory. Checked:
 
-* structure: ``format_version`` (must be 1), unknown or missing keys, types;
-* numbers: finite (no nan/inf), gains c_xe, c_ye, c_x, c_y >= 0 and c_theta > 0;
-* robots: unique integer ids >= 1; edges: known robots, no self-loops, symmetric gains (a pair
-  listed twice, e.g. [1, 2] and [2, 1], must carry the same gains; an identical repetition is
-  merged); perturbations: known robots, times in [0, duration];
-* expressions: whitelist only (see :mod:`formation_ctrl.core.expressions`), finite values and
-  derivatives on a grid of [0, duration] with step :data:`VALIDATION_STEP`;
-* desired trajectories on that grid: desired speed v^d >= :data:`MIN_DESIRED_SPEED` (the
-  theorems need v^d bounded away from zero) and the heading-branch condition: the desired
-  velocity has a positive component along the virtual-centre heading, so that theta^d (atan2 in
-  the VC frame) stays continuous;
+* the file: a regular file (not a device or a pipe) of at most :data:`MAX_FILE_BYTES`, UTF-8;
+* the YAML, before anything is built: at most :data:`MAX_YAML_DEPTH` levels of nesting and
+  :data:`MAX_YAML_NODES` nodes counted with every alias expanded (an alias bomb is refused in
+  time linear in the text), no alias of a node that contains it;
+* structure: ``format_version`` (must be 1), unknown or missing keys, types (a bool is not a
+  number);
+* numbers: finite and within the limits below; gains c_xe, c_ye, c_x, c_y >= 0, c_theta > 0,
+  all <= :data:`MAX_GAIN`;
+* robots: at most :data:`MAX_ROBOTS`, unique integer ids in [1, :data:`MAX_ROBOT_ID`]; edges:
+  known robots, no self-loops, symmetric gains (a pair listed twice, e.g. [1, 2] and [2, 1],
+  must carry the same gains; an identical repetition is merged); perturbations: known robots,
+  times in [0, duration];
+* expressions: whitelist, size, depth and smoothness (see :mod:`formation_ctrl.core.expressions`);
+* desired trajectories at every control step t_k of [0, duration] (the times a lockstep
+  controller and the sampled reference evaluate): finite values within the limits, the desired
+  speed v_i^d away from zero (see :func:`_speed_floor` for the check between steps), and a
+  desired heading that turns by less than :data:`MAX_TURN_PER_STEP` per control step (so that
+  the :class:`~formation_ctrl.core.trajectory.HeadingTrack` continues it without jumps);
 * the control period against the gains: ``period <= max_stable_period(scenario)``
-  (see :func:`fastest_mode` and :func:`max_stable_period`).
+  (see :func:`fastest_mode`, :func:`max_stable_period` and :data:`HEADING_STEP`).
+
+Gains outside the hypotheses of Theorems 3.1 and 3.2 load, with a warning in
+:attr:`Scenario.warnings` that says which hypothesis is lost and what the paper's proof still
+guarantees (:func:`hypothesis_warnings`); the loader never prints.
+
+Validated once: :func:`scenario_digest` hashes a file's text; ``load_scenario(path,
+trusted_digest=d)`` with the digest of the same text (computed by whoever validated it in full,
+e.g. the launcher) still parses and type-checks everything (so a changed file is never
+trusted) but skips the per-step trajectory checks and the period bound. Heading tracks are then
+built on first use, for the robots that use them.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+import os
+import stat
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from numbers import Integral, Real
 from pathlib import Path
 from typing import Any, cast
@@ -33,41 +56,106 @@ import yaml
 from numpy.typing import NDArray
 
 from formation_ctrl.core.control_law import Coupling, RobotGains, error_jacobian
-from formation_ctrl.core.errors import ExpressionError, FormationError, ScenarioError
+from formation_ctrl.core.errors import ExpressionError, FormationError, ScenarioError, shorten
 from formation_ctrl.core.expressions import TimeFunction, is_real_number
 from formation_ctrl.core.timebase import step_time
 from formation_ctrl.core.trajectory import (
     DesiredState,
+    HeadingTrack,
     Offset,
     SampledDesired,
     VirtualCentre,
     desired_state,
+    sample_centre,
+    unwrap_from,
 )
 from formation_ctrl.core.trajectory import sample_desired as _sample_desired
 
 __all__ = [
     'FORMAT_VERSION',
+    'HEADING_STEP',
+    'MAX_ANGLE',
+    'MAX_CONTROL_RATE',
+    'MAX_COORDINATE',
+    'MAX_DERIVATIVE',
+    'MAX_FILE_BYTES',
+    'MAX_GAIN',
+    'MAX_ROBOTS',
+    'MAX_ROBOT_ID',
+    'MAX_ROBOT_STEPS',
+    'MAX_TURN_PER_STEP',
+    'MAX_YAML_DEPTH',
+    'MAX_YAML_NODES',
+    'MIN_CONTROL_RATE',
     'MIN_DESIRED_SPEED',
-    'VALIDATION_STEP',
+    'VALIDATOR_VERSION',
     'ZERO_MODE_TOLERANCE',
     'Edge',
+    'PeriodAnalysis',
     'Perturbation',
     'RobotSpec',
     'Scenario',
     'check_period',
     'fastest_mode',
+    'hypothesis_warnings',
     'load_scenario',
     'max_stable_period',
     'parse_scenario',
+    'period_analysis',
+    'read_scenario_text',
+    'scenario_digest',
 ]
 
 FORMAT_VERSION = 1
-#: Smallest accepted desired speed v_i^d over the run [m/s].
-MIN_DESIRED_SPEED = 0.05
-#: Time step of the grid on which trajectories are checked [s].
-VALIDATION_STEP = 0.01
+#: Changes whenever the checks change, so a digest from an older validator is not trusted.
+VALIDATOR_VERSION = 'formation_ctrl-scenario-2'
+#: Default of the scenario key ``min_desired_speed`` [m/s]: the smallest desired speed v_i^d
+#: accepted anywhere in the run. The theorems need v^d bounded away from zero; any positive
+#: floor satisfies them, so the default only refuses trajectories that (nearly) stop, where
+#: the heading is undefined and omega^d = |p' x p''| / |p'|^2 grows without bound. 1 cm/s
+#: accepts the slow cases (a 3 cm/s line, a formation spinning in place) and is well below
+#: every paper case (0.35-0.44 m/s).
+MIN_DESIRED_SPEED = 0.01
 #: Eigenvalues with |lambda| below this fraction of the fastest mode count as zero modes.
 ZERO_MODE_TOLERANCE = 1e-6
+#: Largest turn of the desired heading within one control step [rad] (pi/4, half of what the
+#: heading track tolerates).
+MAX_TURN_PER_STEP = math.pi / 4
+#: Spacing of the heading configurations at which the period bound is evaluated [rad]
+#: (see :func:`period_analysis`).
+HEADING_STEP = 0.05
+#: Around the worst of those configurations the spacing is HEADING_STEP / REFINE.
+REFINE = 10
+
+#: Largest scenario file [bytes] (a 100-robot file is about 25 kB).
+MAX_FILE_BYTES = 2 * 1024 * 1024
+#: Deepest YAML nesting [levels] (a scenario needs 4).
+MAX_YAML_DEPTH = 32
+#: Most YAML nodes, every alias expanded (a 100-robot file has about 3000).
+MAX_YAML_NODES = 200_000
+#: Most robots (the period bound costs one (3N)^3 eigenvalue problem per heading checkpoint).
+MAX_ROBOTS = 250
+#: Largest robot id.
+MAX_ROBOT_ID = 1_000_000
+#: Control rates accepted [Hz] (periods from 1 us to 1000 s).
+MIN_CONTROL_RATE = 1e-3
+MAX_CONTROL_RATE = 1e6
+#: Most robots x control steps (the validation samples each robot at each step, and every
+#: robot's heading track keeps one float per step).
+MAX_ROBOT_STEPS = 20_000_000
+#: Largest gain [1/s].
+MAX_GAIN = 1e6
+#: Largest |position| and |offset| [m] (initial poses, the VC, offsets, perturbations).
+MAX_COORDINATE = 1e6
+#: Largest |angle| [rad] (initial headings, theta_vc^d, perturbation turns).
+MAX_ANGLE = 1e6
+#: Largest |first derivative| [m/s, rad/s] and |second derivative| [m/s^2, rad/s^2] of any
+#: trajectory expression.
+MAX_DERIVATIVE = 1e6
+#: Longest text value (name, description, variant) [characters].
+MAX_STRING = 10_000
+#: Time steps sampled at once by the validation (bounds its memory).
+CHUNK_STEPS = 65_536
 
 _TOP_KEYS = (
     'format_version',
@@ -76,6 +164,7 @@ _TOP_KEYS = (
     'duration',
     'control_rate',
     'heading_error',
+    'min_desired_speed',
     'virtual_centre',
     'robots',
     'edges',
@@ -119,9 +208,25 @@ class Perturbation:
     dtheta: float
 
 
+@dataclass(frozen=True)
+class PeriodAnalysis:
+    """The sampled-data bound: fastest mode ``rho`` [1/s], ``limit`` = max stable period [s],
+    and the number of heading configurations at which the spectrum was evaluated."""
+
+    rho: float
+    limit: float
+    checkpoints: int
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """A validated scenario. Arrays over robots follow the order of ``robots``."""
+    """A validated scenario. Arrays over robots follow the order of ``robots``.
+
+    ``min_desired_speed`` [m/s] is the refusal threshold of v_i^d; ``warnings`` the hypotheses
+    lost (see :func:`hypothesis_warnings`); ``digest`` the :func:`scenario_digest` of ``text``
+    ('' without text); ``trusted`` is True when the per-step checks were skipped because the
+    caller vouched for the digest.
+    """
 
     name: str
     description: str
@@ -137,6 +242,13 @@ class Scenario:
     wrap_heading_error: bool
     source: str
     text: str
+    min_desired_speed: float = MIN_DESIRED_SPEED
+    warnings: tuple[str, ...] = ()
+    digest: str = ''
+    trusted: bool = False
+    _cache: dict[str, Any] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @property
     def robot_ids(self) -> tuple[int, ...]:
@@ -153,12 +265,21 @@ class Scenario:
         """True when every C_i^e = 0 (the coordination law (13)-(14))."""
         return all(r.gains.c_xe == 0.0 and r.gains.c_ye == 0.0 for r in self.robots)
 
+    @property
+    def step_count(self) -> int:
+        """K: the last control step, the first with t_K >= duration (the grid is 0..K)."""
+        return _grid_count(self.duration, self.period_ns)
+
     def index(self, robot_id: int) -> int:
         """Column of robot ``robot_id`` in arrays over robots."""
-        for k, r in enumerate(self.robots):
-            if r.id == robot_id:
-                return k
-        raise FormationError(f'{self.source}: no robot with id {robot_id!r}')
+        columns = self._cache.get('columns')
+        if columns is None:
+            columns = {r.id: k for k, r in enumerate(self.robots)}
+            self._cache['columns'] = columns
+        try:
+            return int(columns[robot_id])
+        except (KeyError, TypeError):
+            raise FormationError(f'{self.source}: no robot with id {shorten(robot_id)}') from None
 
     def robot(self, robot_id: int) -> RobotSpec:
         """The :class:`RobotSpec` of robot ``robot_id``."""
@@ -177,37 +298,36 @@ class Scenario:
 
     def components(self) -> list[tuple[int, ...]]:
         """Connected components of the communication graph (edges with C_ij != 0), sorted ids."""
-        parent = {r: r for r in self.robot_ids}
+        return _components(self.robot_ids, [(e.i, e.j) for e in self.edges if e.c_x or e.c_y])
 
-        def find(a: int) -> int:
-            while parent[a] != a:
-                a = parent[a]
-            return a
-
-        for e in self.edges:
-            if e.c_x != 0.0 or e.c_y != 0.0:
-                parent[find(e.i)] = find(e.j)
-        groups: dict[int, list[int]] = {}
-        for r in self.robot_ids:
-            groups.setdefault(find(r), []).append(r)
-        return sorted((tuple(sorted(g)) for g in groups.values()), key=lambda g: g[0])
+    def heading_track(self, robot_id: int) -> HeadingTrack:
+        """The continued desired heading of robot ``robot_id`` (built once, then cached)."""
+        k = self.index(robot_id)
+        tracks: dict[int, HeadingTrack] = self._cache.setdefault('tracks', {})
+        if robot_id not in tracks:
+            _sample_robots(self, [k])
+        return tracks[robot_id]
 
     def desired_state(self, robot_id: int, t: float) -> DesiredState:
         """Desired state of robot ``robot_id`` at time t [s] (exactly the controller's calls)."""
         offset = self.robot(robot_id).offset
-        return desired_state(self.virtual_centre.reference(t), *offset.evaluate(t))
+        return desired_state(
+            self.virtual_centre.reference(t),
+            *offset.evaluate(t),
+            heading=self.heading_track(robot_id),
+            t=t,
+        )
 
     def sample_desired(self, robot_id: int, times: NDArray[np.float64]) -> SampledDesired:
-        """Vectorised desired states of robot ``robot_id`` at ``times (K,)`` [s]."""
+        """Vectorised desired states of robot ``robot_id`` at ``times (K,)`` [s].
+
+        ``theta`` is the VC-relative branch; :meth:`heading_track` gives the continued one.
+        """
         return _sample_desired(self.virtual_centre, self.robot(robot_id).offset, times)
 
     def validation_times(self) -> NDArray[np.float64]:
-        """The grid of [0, duration] used by the validation (step VALIDATION_STEP) [s]."""
-        count = int(math.floor(self.duration / VALIDATION_STEP + 1e-9))
-        times = np.arange(count + 1, dtype=np.float64) * VALIDATION_STEP
-        if times[-1] < self.duration:
-            times = np.append(times, self.duration)
-        return np.asarray(times, dtype=np.float64)
+        """The control-step times t_0..t_K [s] at which the trajectories are checked."""
+        return _grid(0, self.step_count, self.period_ns)
 
     def perturbation_steps(self, period_ns: int | None = None) -> dict[int, list[Perturbation]]:
         """``{k: [Perturbation, ...]}``: each perturbation at the first step k with t_k >= time.
@@ -224,6 +344,196 @@ class Scenario:
         return out
 
 
+def _components(ids: Sequence[int], pairs: Sequence[tuple[int, int]]) -> list[tuple[int, ...]]:
+    """Connected components (sorted tuples of ids, sorted by first id) of a graph."""
+    parent = {r: r for r in ids}
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for i, j in pairs:
+        parent[find(i)] = find(j)
+    groups: dict[int, list[int]] = {}
+    for r in ids:
+        groups.setdefault(find(r), []).append(r)
+    return sorted((tuple(sorted(g)) for g in groups.values()), key=lambda g: g[0])
+
+
+def _grid_count(duration: float, period_ns: int) -> int:
+    """The first step K with step_time(K) >= duration."""
+    k = max(0, math.ceil(duration * 1e9 / period_ns - 1e-6))
+    while step_time(k, period_ns) < duration:
+        k += 1
+    while k > 0 and step_time(k - 1, period_ns) >= duration:
+        k -= 1
+    return max(k, 1)
+
+
+def _grid(first: int, last: int, period_ns: int) -> NDArray[np.float64]:
+    """step_time(k, period_ns) for k = first..last, exactly as the scalar function."""
+    steps = np.arange(first, last + 1, dtype=np.int64) * np.int64(period_ns)
+    return np.asarray(steps * 1e-9, dtype=np.float64)
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+
+def read_scenario_text(path: str | Path) -> str:
+    """The text of a scenario file: a regular file of at most MAX_FILE_BYTES, UTF-8.
+
+    Raises ScenarioError naming the file (missing, not a regular file, too large, not UTF-8).
+    """
+    source = str(path)
+    try:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise ScenarioError(f'{source}: not a regular file (scenarios must be plain files)')
+        with open(path, 'rb') as handle:
+            if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
+                raise ScenarioError(f'{source}: not a regular file')
+            data = handle.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(f'{source}: cannot read scenario ({exc.strerror})') from exc
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(f'{source}: file larger than {MAX_FILE_BYTES} bytes')
+    try:
+        return data.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f'{source}: not UTF-8 text (byte {data[exc.start]:#04x} at offset {exc.start})'
+        ) from exc
+
+
+def scenario_digest(text: str) -> str:
+    """SHA-256 (hex) of a scenario's text and :data:`VALIDATOR_VERSION`.
+
+    Whoever validated the text in full may hand this to :func:`load_scenario` as
+    ``trusted_digest`` so that later loads of the same text skip the expensive checks.
+    """
+    digest = hashlib.sha256(VALIDATOR_VERSION.encode())
+    digest.update(b'\0')
+    digest.update(text.encode('utf-8', 'surrogatepass'))
+    return digest.hexdigest()
+
+
+def _yaml_error(source: str, exc: Exception) -> ScenarioError:
+    """A ScenarioError for a YAML error: its context and problem, where, at most 200 chars."""
+    parts = [getattr(exc, name, None) for name in ('context', 'problem')]
+    words = ' '.join(p for p in parts if isinstance(p, str)) or str(exc)
+    text = ' '.join(words.split())
+    if len(text) > 200:
+        text = text[:197] + '...'
+    mark = getattr(exc, 'problem_mark', None)
+    if mark is not None and isinstance(parts[1], str):
+        text += f' at line {mark.line + 1}, column {mark.column + 1}'
+    return ScenarioError(f'{source}: invalid YAML ({text})')
+
+
+def _check_yaml_shape(text: str, source: str) -> None:
+    """Refuse too deep or too large YAML before building it (alias expansions counted).
+
+    Walks the parser's events (no recursion): every node counts once, an alias counts the
+    size of the node it names, and its depth adds to where it is used.
+    """
+    nodes = 0
+    depth = 0
+    sizes: dict[str, tuple[int, int]] = {}  # anchor -> (nodes, depth) of the anchored node
+    open_nodes: list[list[Any]] = []  # [anchor, nodes at start, depth at start, deepest]
+    try:
+        for event in yaml.parse(text, Loader=yaml.CSafeLoader):
+            if isinstance(event, yaml.AliasEvent):
+                anchor = cast(str, event.anchor)
+                if anchor not in sizes:
+                    if any(entry[0] == anchor for entry in open_nodes):
+                        raise ScenarioError(
+                            f'{source}: YAML alias *{_key_text(anchor)} refers to a node that '
+                            'contains it (recursive structures are not allowed)'
+                        )
+                    continue  # an undefined alias: the loader names it below
+                count, below = sizes[anchor]
+                nodes += count
+                deepest = depth + below
+            elif isinstance(event, yaml.ScalarEvent):
+                nodes += 1
+                deepest = depth
+                if event.anchor is not None:
+                    sizes[event.anchor] = (1, 0)
+            elif isinstance(event, yaml.SequenceStartEvent | yaml.MappingStartEvent):
+                nodes += 1
+                depth += 1
+                deepest = depth
+                open_nodes.append([event.anchor, nodes - 1, depth, depth])
+            elif isinstance(event, yaml.SequenceEndEvent | yaml.MappingEndEvent):
+                anchor, start, level, reached = open_nodes.pop()
+                if anchor is not None:
+                    sizes[anchor] = (nodes - start, reached - level + 1)
+                depth -= 1
+                deepest = reached
+            else:
+                continue
+            if open_nodes:
+                open_nodes[-1][3] = max(open_nodes[-1][3], deepest)
+            if deepest > MAX_YAML_DEPTH:
+                raise ScenarioError(
+                    f'{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels '
+                    '(aliases expanded)'
+                )
+            if nodes > MAX_YAML_NODES:
+                raise ScenarioError(
+                    f'{source}: YAML has more than {MAX_YAML_NODES} nodes with its aliases '
+                    'expanded (an alias bomb?)'
+                )
+    except yaml.YAMLError as exc:
+        raise _yaml_error(source, exc) from exc
+
+
+def _load_yaml(text: str, source: str) -> object:
+    _check_yaml_shape(text, source)
+    try:
+        return yaml.load(text, Loader=yaml.CSafeLoader)  # noqa: S506 (the safe loader)
+    except yaml.YAMLError as exc:
+        raise _yaml_error(source, exc) from exc
+    except (RecursionError, MemoryError, ValueError, OverflowError) as exc:
+        raise ScenarioError(f'{source}: YAML cannot be loaded ({type(exc).__name__})') from exc
+
+
+def load_scenario(
+    path: str | Path, *, check_period: bool = True, trusted_digest: str | None = None
+) -> Scenario:
+    """Read, parse and validate a scenario YAML file (the safe YAML loader).
+
+    ``check_period=False`` skips only the control-period check (for experiments that want to
+    run with a too-long period on purpose). ``trusted_digest``: if it equals
+    :func:`scenario_digest` of the file's text, the per-step trajectory checks and the period
+    check are skipped (everything is still parsed and type-checked); any other value means a
+    full validation.
+    """
+    source = str(path)
+    text = read_scenario_text(path)
+    data = _load_yaml(text, source)
+    digest = scenario_digest(text)
+    trusted = trusted_digest is not None and hmac.compare_digest(
+        str(trusted_digest), digest
+    )
+    return parse_scenario(
+        data, source, text=text, check_period=check_period, trusted=trusted, digest=digest
+    )
+
+
+# --- parsing -----------------------------------------------------------------------------------
+
+
+def _key_text(key: object) -> str:
+    return key if isinstance(key, str) and len(key) <= 40 else shorten(key, 40)
+
+
+def _join(path: str, key: str) -> str:
+    return f'{path}.{key}' if path else key
+
+
 class _Checker:
     """Builds ScenarioError messages that name the file, the key path and the value."""
 
@@ -231,36 +541,44 @@ class _Checker:
         self.source = source
 
     def fail(self, path: str, why: str, value: object = None, show: bool = True) -> ScenarioError:
-        got = f' (got {value!r})' if show else ''
+        got = f' (got {shorten(value)})' if show else ''
         return ScenarioError(f'{self.source}: {path}: {why}{got}')
 
-    def mapping(self, value: object, path: str, allowed: Sequence[str]) -> Mapping[str, Any]:
+    def mapping(self, value: object, path: str, allowed: Sequence[str]) -> Mapping[Any, Any]:
         if not isinstance(value, Mapping):
             raise self.fail(path, 'expected a mapping', value)
         for key in value:
             if key not in allowed:
-                where = f'{path}.{key}' if path else str(key)
+                where = _join(path, _key_text(key))
                 raise self.fail(where, f'unknown key (allowed: {", ".join(allowed)})', key)
         return value
 
-    def require(self, mapping: Mapping[str, Any], key: str, path: str) -> Any:
+    def require(self, mapping: Mapping[Any, Any], key: str, path: str) -> Any:
         if key not in mapping:
             raise self.fail(_join(path, key), 'missing required key', show=False)
         return mapping[key]
 
-    def number(self, value: object, path: str) -> float:
+    def number(self, value: object, path: str, limit: float = math.inf) -> float:
         if not is_real_number(value):
             raise self.fail(path, 'expected a number', value)
-        number = float(cast(Real, value))
+        try:
+            number = float(cast(Real, value))
+        except OverflowError:
+            raise self.fail(path, 'number too large', value) from None
         if not math.isfinite(number):
             raise self.fail(path, 'number must be finite', value)
+        if abs(number) > limit:
+            raise self.fail(path, f'|value| must be <= {limit:g}', value)
         return number
 
     def integer(self, value: object, path: str) -> int:
         if is_real_number(value) and isinstance(value, Integral):
             return int(value)
         if is_real_number(value):
-            number = float(cast(Real, value))
+            try:
+                number = float(cast(Real, value))
+            except OverflowError:
+                number = math.nan
             if math.isfinite(number) and number == math.floor(number):
                 return int(number)
         raise self.fail(path, 'expected an integer', value)
@@ -271,11 +589,15 @@ class _Checker:
             raise self.fail(path, 'gain must be > 0', value)
         if number < 0.0:
             raise self.fail(path, 'gain must be >= 0', value)
+        if number > MAX_GAIN:
+            raise self.fail(path, f'gain must be <= {MAX_GAIN:g} 1/s', value)
         return number
 
     def string(self, value: object, path: str) -> str:
         if not isinstance(value, str):
             raise self.fail(path, 'expected a string', value)
+        if len(value) > MAX_STRING:
+            raise self.fail(path, f'text longer than {MAX_STRING} characters', value)
         return value
 
     def list(self, value: object, path: str) -> list[Any]:
@@ -292,40 +614,26 @@ class _Checker:
             raise ExpressionError(f'{self.source}: {exc}') from exc
 
 
-def _join(path: str, key: str) -> str:
-    return f'{path}.{key}' if path else key
-
-
-def load_scenario(path: str | Path, *, check_period: bool = True) -> Scenario:
-    """Read, parse and validate a scenario YAML file (``yaml.safe_load``).
-
-    ``check_period=False`` skips only the control-period check (for experiments that want to
-    run with a too-long period on purpose).
-    """
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except OSError as exc:
-        raise ScenarioError(f'{source}: cannot read scenario ({exc.strerror})') from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f'{source}: invalid YAML ({exc})') from exc
-    return parse_scenario(data, source, text=text, check_period=check_period)
-
-
 def parse_scenario(
-    mapping: object, source: str, *, text: str = '', check_period: bool = True
+    mapping: object,
+    source: str,
+    *,
+    text: str = '',
+    check_period: bool = True,
+    trusted: bool = False,
+    digest: str | None = None,
 ) -> Scenario:
-    """Validate a scenario given as a mapping (e.g. from ``yaml.safe_load``).
+    """Validate a scenario given as a mapping (e.g. from the safe YAML loader).
 
     ``source`` names the file in error messages; ``text`` is kept as :attr:`Scenario.text`.
-    Raises :class:`ScenarioError` (see the module docstring for what is checked).
+    ``trusted=True`` skips the per-step trajectory checks and the period check (the caller
+    vouches that this mapping was validated in full before). Raises :class:`ScenarioError`
+    (see the module docstring for what is checked).
     """
     ck = _Checker(source)
     top = ck.mapping(mapping, '', _TOP_KEYS)
     version = ck.require(top, 'format_version', '')
-    if isinstance(version, bool) or version != FORMAT_VERSION:
+    if isinstance(version, bool) or not is_real_number(version) or version != FORMAT_VERSION:
         raise ck.fail(
             'format_version', f'unsupported format version (expected {FORMAT_VERSION})', version
         )
@@ -335,12 +643,21 @@ def parse_scenario(
     if duration <= 0.0:
         raise ck.fail('duration', 'duration must be > 0 s', top['duration'])
     rate = ck.number(ck.require(top, 'control_rate', ''), 'control_rate')
-    if rate <= 0.0 or round(1e9 / rate) < 1:
-        raise ck.fail('control_rate', 'control rate must be > 0 Hz and <= 1e9 Hz', rate)
+    if rate <= 0.0:
+        raise ck.fail('control_rate', 'control rate must be > 0 Hz', rate)
+    if not MIN_CONTROL_RATE <= rate <= MAX_CONTROL_RATE:
+        raise ck.fail(
+            'control_rate',
+            f'control rate must be within [{MIN_CONTROL_RATE:g}, {MAX_CONTROL_RATE:g}] Hz',
+            rate,
+        )
     period_ns = round(1e9 / rate)
     policy = top.get('heading_error', 'unwrapped')
-    if policy not in _HEADING_POLICIES:
+    if not isinstance(policy, str) or policy not in _HEADING_POLICIES:
         raise ck.fail('heading_error', f'expected one of {", ".join(_HEADING_POLICIES)}', policy)
+    min_speed = ck.number(top.get('min_desired_speed', MIN_DESIRED_SPEED), 'min_desired_speed')
+    if not 0.0 < min_speed <= 1e3:
+        raise ck.fail('min_desired_speed', 'must be within (0, 1000] m/s', min_speed)
 
     vc_map = ck.mapping(
         ck.require(top, 'virtual_centre', ''), 'virtual_centre', ('variant', 'x', 'y', 'theta')
@@ -354,6 +671,13 @@ def parse_scenario(
     )
 
     robots = _parse_robots(ck, ck.require(top, 'robots', ''))
+    if duration * rate > MAX_ROBOT_STEPS / len(robots):
+        raise ck.fail(
+            'duration',
+            f'{duration:g} s x {rate:g} Hz x {len(robots)} robots exceeds {MAX_ROBOT_STEPS:.3g} '
+            'robot-steps (every robot is checked at every control step)',
+            show=False,
+        )
     ids = [r.id for r in robots]
     edges = _parse_edges(ck, top.get('edges', []), ids)
     perturbations = _parse_perturbations(ck, top.get('perturbations', []), ids, duration)
@@ -373,11 +697,15 @@ def parse_scenario(
         wrap_heading_error=policy == 'wrapped',
         source=source,
         text=text,
+        min_desired_speed=min_speed,
+        warnings=hypothesis_warnings(source, robots, edges),
+        digest=(scenario_digest(text) if text else '') if digest is None else digest,
+        trusted=trusted,
     )
-    samples = _check_trajectories(scenario)
-    if check_period:
-        bounds = _bounds(_spectra(scenario, samples))
-        _check_period(scenario, scenario.period_ns, bounds, 'control_rate')
+    if not trusted:
+        _sample_robots(scenario, range(len(robots)))
+        if check_period:
+            _check_period(scenario, scenario.period_ns, period_analysis(scenario), 'control_rate')
     return scenario
 
 
@@ -385,14 +713,16 @@ def _parse_robots(ck: _Checker, value: object) -> list[RobotSpec]:
     items = ck.list(value, 'robots')
     if not items:
         raise ck.fail('robots', 'at least one robot is needed', value)
+    if len(items) > MAX_ROBOTS:
+        raise ck.fail('robots', f'more than {MAX_ROBOTS} robots ({len(items)})', show=False)
     robots: list[RobotSpec] = []
     seen: dict[int, int] = {}
     for k, item in enumerate(items):
         path = f'robots[{k}]'
         entry = ck.mapping(item, path, ('id', 'initial_pose', 'gains', 'offset'))
         rid = ck.integer(ck.require(entry, 'id', path), f'{path}.id')
-        if rid < 1:
-            raise ck.fail(f'{path}.id', 'robot ids must be integers >= 1', rid)
+        if not 1 <= rid <= MAX_ROBOT_ID:
+            raise ck.fail(f'{path}.id', f'robot ids must be integers >= 1 (and <= {MAX_ROBOT_ID})', rid)
         if rid in seen:
             raise ck.fail(f'{path}.id', f'duplicate robot id (also robots[{seen[rid]}].id)', rid)
         seen[rid] = k
@@ -400,8 +730,12 @@ def _parse_robots(ck: _Checker, value: object) -> list[RobotSpec]:
         pose_items = ck.list(pose_value, f'{path}.initial_pose')
         if len(pose_items) != 3:
             raise ck.fail(f'{path}.initial_pose', 'expected [x, y, theta]', pose_value)
+        limits = (MAX_COORDINATE, MAX_COORDINATE, MAX_ANGLE)
         pose = np.array(
-            [ck.number(v, f'{path}.initial_pose[{m}]') for m, v in enumerate(pose_items)]
+            [
+                ck.number(v, f'{path}.initial_pose[{m}]', limits[m])
+                for m, v in enumerate(pose_items)
+            ]
         )
         pose.setflags(write=False)
         gpath = f'{path}.gains'
@@ -423,6 +757,7 @@ def _parse_robots(ck: _Checker, value: object) -> list[RobotSpec]:
 
 def _parse_edges(ck: _Checker, value: object, ids: list[int]) -> list[Edge]:
     edges: list[Edge] = []
+    known = set(ids)
     first: dict[frozenset[int], tuple[int, Edge]] = {}
     for k, item in enumerate(ck.list(value, 'edges')):
         path = f'edges[{k}]'
@@ -433,7 +768,7 @@ def _parse_edges(ck: _Checker, value: object, ids: list[int]) -> list[Edge]:
             raise ck.fail(f'{path}.between', 'expected two robot ids [i, j]', pair_value)
         i, j = (ck.integer(v, f'{path}.between[{m}]') for m, v in enumerate(pair))
         for m, rid in enumerate((i, j)):
-            if rid not in ids:
+            if rid not in known:
                 raise ck.fail(f'{path}.between[{m}]', 'unknown robot id', rid)
         if i == j:
             raise ck.fail(
@@ -466,6 +801,7 @@ def _parse_perturbations(
     ck: _Checker, value: object, ids: list[int], duration: float
 ) -> list[Perturbation]:
     out: list[Perturbation] = []
+    known = set(ids)
     for k, item in enumerate(ck.list(value, 'perturbations')):
         path = f'perturbations[{k}]'
         entry = ck.mapping(item, path, ('time', 'robot', 'dx', 'dy', 'dtheta'))
@@ -475,113 +811,467 @@ def _parse_perturbations(
                 f'{path}.time', f'time must be within [0, duration = {duration}] s', time
             )
         robot = ck.integer(ck.require(entry, 'robot', path), f'{path}.robot')
-        if robot not in ids:
+        if robot not in known:
             raise ck.fail(f'{path}.robot', 'unknown robot id', robot)
         dx, dy, dtheta = (
-            ck.number(entry.get(key, 0.0), f'{path}.{key}') for key in ('dx', 'dy', 'dtheta')
+            ck.number(entry.get(key, 0.0), f'{path}.{key}', limit)
+            for key, limit in (('dx', MAX_COORDINATE), ('dy', MAX_COORDINATE), ('dtheta', MAX_ANGLE))
         )
         out.append(Perturbation(time, robot, dx, dy, dtheta))
     return sorted(out, key=lambda p: p.time)
 
 
-def _check_trajectories(scenario: Scenario) -> dict[int, SampledDesired]:
-    """Sample every desired trajectory on the validation grid; return the samples by robot."""
-    times = scenario.validation_times()
-    out: dict[int, SampledDesired] = {}
-    for k, robot in enumerate(scenario.robots):
-        try:
-            samples = scenario.sample_desired(robot.id, times)
-        except ExpressionError as exc:
-            raise ExpressionError(f'{scenario.source}: {exc}') from exc
-        where = f'{scenario.source}: robots[{k}] (id {robot.id})'
-        low = int(np.argmin(samples.v))
-        if samples.v[low] < MIN_DESIRED_SPEED:
-            raise ScenarioError(
-                f'{where}: desired speed v^d = {samples.v[low]:.4g} m/s at t = {times[low]:.3f} s '
-                f'is below {MIN_DESIRED_SPEED} m/s (the law needs v^d bounded away from zero)'
-            )
-        back = samples.forward <= 0.0
-        if np.any(back):
-            m = int(np.argmax(back))
-            raise ScenarioError(
-                f'{where}: desired velocity points backwards in the virtual-centre frame at '
-                f't = {times[m]:.3f} s (angle {samples.relative_heading[m]:.4g} rad from the VC '
-                'heading, must stay within (-pi/2, pi/2)); theta^d would jump by 2 pi'
-            )
-        if not np.all(np.isfinite(samples.omega)):
-            m = int(np.argmax(~np.isfinite(samples.omega)))
-            raise ScenarioError(f'{where}: desired omega is not finite at t = {times[m]:.3f} s')
-        out[robot.id] = samples
-    return out
+# --- hypotheses --------------------------------------------------------------------------------
 
 
-def _spectra(scenario: Scenario, samples: Mapping[int, SampledDesired]) -> NDArray[np.complex128]:
-    """Eigenvalues ``(K, 3N)`` of the error Jacobian on the validation grid [1/s]."""
-    headings = np.stack([samples[r].theta for r in scenario.robot_ids], axis=-1)  # (K, N)
-    speeds = np.stack([samples[r].v for r in scenario.robot_ids], axis=-1)
-    worst = np.broadcast_to(speeds.max(axis=0), speeds.shape)
-    jac = error_jacobian(
-        headings, worst, scenario.gains, scenario.edges, robot_ids=scenario.robot_ids
+def _ids_text(ids: Sequence[int]) -> str:
+    shown = ', '.join(map(str, ids[:8]))
+    return shown + (f', ... ({len(ids)} robots)' if len(ids) > 8 else '')
+
+
+def _guarantees(robots: Sequence[RobotSpec], edges: Sequence[Edge]) -> str:
+    """What the paper's proof still gives, axis by axis (see :func:`hypothesis_warnings`)."""
+    ids = [r.id for r in robots]
+    parts = []
+    for axis in ('x', 'y'):
+        tracking = {r.id for r in robots if getattr(r.gains, f'c_{axis}e') > 0.0}
+        pairs = [(e.i, e.j) for e in edges if getattr(e, f'c_{axis}') > 0.0]
+        track: list[int] = []
+        groups: list[str] = []
+        alone: list[int] = []
+        for group in _components(ids, pairs):
+            if tracking.intersection(group):
+                track.extend(group)
+            elif len(group) > 1:
+                groups.append('{' + _ids_text(group) + '}')
+            else:
+                alone.append(group[0])
+        said = []
+        if track:
+            every = len(track) == len(ids)
+            said.append('e -> 0 for ' + ('every robot' if every else 'robots ' + _ids_text(track)))
+        if groups:
+            said.append('equal e (coordination) within ' + ', '.join(groups[:4]))
+        if alone:
+            said.append('no convergence of e for robots ' + _ids_text(alone))
+        parts.append(f'along {axis}: ' + '; '.join(said))
+    return '; '.join(parts)
+
+
+def hypothesis_warnings(
+    source: str, robots: Sequence[RobotSpec], edges: Sequence[Edge]
+) -> tuple[str, ...]:
+    """Warnings for gains outside the hypotheses of Theorem 3.1 and Theorem 3.2.
+
+    Theorem 3.1 (tracking) needs c_xe > 0 and c_ye > 0 for every robot (any c_ij >= 0, any
+    graph). Theorem 3.2 (coordination) needs C_i^e = 0 for every robot and c_ij^x > 0,
+    c_ij^y > 0 on every communicating pair (Remark 3.3: per connected component). Outside both,
+    the scenario loads with one warning per lost hypothesis (a robot with one tracking axis
+    zero, robots without tracking gains among tracking ones, an edge with one axis zero under
+    the coordination law), each ending with what the paper's proof still gives: its steps up to
+    eq. (12) use only C >= 0, C_ij = C_ji, c_theta > 0 and the v^d, omega^d conditions, so V
+    never increases, every theta_e -> 0 and A^nu e^nu -> 0 per axis nu; hence along nu the
+    errors tend to 0 in every connected component (of the edges with c_ij^nu > 0) that holds a
+    robot with c^{nu e} > 0 (its block of A^nu is non-singular), to a common value in a
+    component without one (a Laplacian), and nothing more for a robot alone without one.
+    """
+    tracking = [r for r in robots if r.gains.c_xe > 0.0 and r.gains.c_ye > 0.0]
+    if len(tracking) == len(robots):
+        return ()  # Theorem 3.1
+    coordination = all(r.gains.c_xe == 0.0 and r.gains.c_ye == 0.0 for r in robots)
+    lost: list[str] = []
+    if coordination:
+        theorem = 'Theorem 3.2 (needs c_ij^x > 0 and c_ij^y > 0 on every communicating pair)'
+        for k, e in enumerate(edges):
+            if (e.c_x == 0.0) != (e.c_y == 0.0):
+                zero, other = ('c_x', 'c_y') if e.c_x == 0.0 else ('c_y', 'c_x')
+                lost.append(
+                    f'edges[{k}] ({e.i}-{e.j}): {zero} = 0 but {other} = '
+                    f'{getattr(e, other):g}: outside {theorem}'
+                )
+    else:
+        theorem = (
+            'Theorem 3.1 (needs c_xe > 0 and c_ye > 0 for every robot) and Theorem 3.2 '
+            '(needs C_i^e = 0 for every robot)'
+        )
+        for k, r in enumerate(robots):
+            g = r.gains
+            if (g.c_xe == 0.0) != (g.c_ye == 0.0):
+                zero, other = ('c_xe', 'c_ye') if g.c_xe == 0.0 else ('c_ye', 'c_xe')
+                lost.append(
+                    f'robots[{k}].gains (id {r.id}): {zero} = 0 but {other} = '
+                    f'{getattr(g, other):g}: outside {theorem}'
+                )
+        without = [
+            (k, r) for k, r in enumerate(robots) if r.gains.c_xe == 0.0 and r.gains.c_ye == 0.0
+        ]
+        if without:
+            k, r = without[0]
+            lost.append(
+                f'robots[{k}].gains (id {r.id}): C^e = 0 for robots '
+                f'{_ids_text([w.id for _, w in without])} while others track: outside {theorem}'
+            )
+    if not lost:
+        return ()
+    still = (
+        'still guaranteed (the proof up to eq. (12)): V never increases, every theta_e -> 0, '
+        + _guarantees(robots, edges)
     )
-    return np.asarray(np.linalg.eigvals(jac), dtype=np.complex128)
+    return tuple(f'{source}: {what}; {still}' for what in lost)
+
+
+# --- trajectory checks -------------------------------------------------------------------------
+
+
+def _speed_floor(
+    v: NDArray[np.float64], accel: NDArray[np.float64], period: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lower bounds of v^d at the steps and within each step interval ``(K,), (K-1,)``.
+
+    Between two steps v^d is 1-Lipschitz in |a^d| (|dv/dt| <= |p''|), so with A the larger
+    |a^d| at the two ends (the sup over the interval up to a term of order T^2 |jerk|),
+    v(t) >= max(v_k - A (t - t_k), v_{k+1} - A (t_{k+1} - t)) >= (v_k + v_{k+1} - A T) / 2.
+    """
+    a = np.hypot(accel[0], accel[1])
+    between = 0.5 * (v[:-1] + v[1:] - period * np.maximum(a[:-1], a[1:]))
+    return v, np.minimum(between, np.minimum(v[:-1], v[1:]))
+
+
+class _RobotState:
+    """What the validation accumulates for one robot over the chunks of the grid."""
+
+    def __init__(self, k: int, robot: RobotSpec) -> None:
+        self.k = k
+        self.robot = robot
+        self.headings: list[NDArray[np.float64]] = []
+        self.v_max = 0.0
+
+
+def _check_range(
+    source: str,
+    path: str,
+    samples: NDArray[np.float64],
+    times: NDArray[np.float64],
+    limit: float,
+) -> None:
+    """Values ``samples (3, L)`` and derivatives within the limits (names the first breach)."""
+    for row, (what, bound) in enumerate(
+        (('value', limit), ('first derivative', MAX_DERIVATIVE), ('second derivative', MAX_DERIVATIVE))
+    ):
+        over = np.abs(samples[row]) > bound
+        if np.any(over):
+            m = int(np.argmax(over))
+            raise ScenarioError(
+                f'{source}: {path}: {what} {samples[row, m]:.4g} at t = {times[m]:.6g} s exceeds '
+                f'the limit {bound:g}'
+            )
+
+
+def _chunks(last: int) -> Iterator[tuple[int, int]]:
+    """Grid steps [a, b] (inclusive) covering 0..last, consecutive chunks sharing one step."""
+    start = 0
+    while True:
+        stop = min(start + CHUNK_STEPS, last)
+        yield start, stop
+        if stop >= last:
+            return
+        start = stop
+
+
+def _sample_robots(scenario: Scenario, indices: Sequence[int] | range) -> None:
+    """Check the desired trajectories of robots ``indices`` at every control step of
+    [0, duration] and cache their heading tracks and largest desired speeds."""
+    source = scenario.source
+    states = [_RobotState(k, scenario.robots[k]) for k in indices]
+    centre = scenario.virtual_centre
+    for first, last in _chunks(scenario.step_count):
+        times = _grid(first, last, scenario.period_ns)
+        try:
+            vc = sample_centre(centre, times)
+        except ExpressionError as exc:
+            raise ExpressionError(f'{source}: {exc}') from exc
+        for row, key in enumerate(('x', 'y', 'theta')):
+            limit = MAX_ANGLE if key == 'theta' else MAX_COORDINATE
+            _check_range(source, f'virtual_centre.{key}', vc[row], times, limit)
+        for state in states:
+            _check_robot_chunk(scenario, state, times, vc, first == 0)
+    tracks: dict[int, HeadingTrack] = scenario._cache.setdefault('tracks', {})
+    speeds: dict[int, float] = scenario._cache.setdefault('v_max', {})
+    for state in states:
+        headings = np.concatenate(
+            [state.headings[0]] + [chunk[1:] for chunk in state.headings[1:]]
+        )
+        tracks[state.robot.id] = HeadingTrack(
+            scenario.period_ns, headings, _Extension(scenario, state.robot)
+        )
+        speeds[state.robot.id] = state.v_max
+
+
+def _check_robot_chunk(
+    scenario: Scenario,
+    state: _RobotState,
+    times: NDArray[np.float64],
+    vc: NDArray[np.float64],
+    starts: bool,
+) -> None:
+    source = scenario.source
+    robot = state.robot
+    where = f'{source}: robots[{state.k}] (id {robot.id})'
+    opath = f'robots[{state.k}].offset'
+    try:
+        for key in ('x', 'y'):
+            f = getattr(robot.offset, key)
+            if f.constant is None:
+                _check_range(source, f'{opath}.{key}', f.sample(times), times, MAX_COORDINATE)
+            elif abs(f.constant) > MAX_COORDINATE:
+                raise ScenarioError(
+                    f'{source}: {opath}.{key}: |value| {f.constant:.4g} exceeds {MAX_COORDINATE:g}'
+                )
+        samples = _sample_desired(scenario.virtual_centre, robot.offset, times, centre_samples=vc)
+    except ExpressionError as exc:
+        raise ExpressionError(f'{source}: {exc}') from exc
+    v, between = _speed_floor(samples.v, samples.acceleration, scenario.period)
+    floor = scenario.min_desired_speed
+    low = int(np.argmin(v))
+    if not v[low] >= floor:
+        raise ScenarioError(
+            f'{where}: desired speed v^d = {v[low]:.4g} m/s at t = {times[low]:.6g} s comes '
+            f'within min_desired_speed = {floor:g} m/s of zero (the law needs v^d bounded '
+            'away from zero)'
+        )
+    if between.size:
+        low = int(np.argmin(between))
+        if not between[low] >= floor:
+            raise ScenarioError(
+                f'{where}: desired speed v^d may dip to {between[low]:.4g} m/s between '
+                f't = {times[low]:.6g} and {times[low + 1]:.6g} s (from v^d and |a^d| at the '
+                f'steps), within min_desired_speed = {floor:g} m/s of zero'
+            )
+    omega = samples.omega
+    turn = scenario.period * np.abs(omega)
+    angles = np.arctan2(samples.velocity[1], samples.velocity[0])
+    if starts:
+        initial = float(samples.theta[0])  # theta_vc + atan2 in the VC frame at t = 0
+    else:
+        initial = float(state.headings[-1][-1])
+    headings = unwrap_from(angles, initial)
+    steps = np.abs(np.diff(headings))
+    worst = np.maximum(turn[:-1], turn[1:]) if turn.size > 1 else turn
+    bad = np.flatnonzero((worst > MAX_TURN_PER_STEP) | (steps > MAX_TURN_PER_STEP))
+    if bad.size:
+        m = int(bad[0])
+        raise ScenarioError(
+            f'{where}: the desired heading turns too fast for the control period between '
+            f't = {times[m]:.6g} and {times[m + 1]:.6g} s (omega^d = {omega[m]:.4g} rad/s, '
+            f'{max(worst[m], steps[m]):.3g} rad per step > {MAX_TURN_PER_STEP:.3g} rad): raise '
+            'control_rate or slow the turn'
+        )
+    state.headings.append(headings)
+    state.v_max = max(state.v_max, float(np.max(v)))
+
+
+class _Extension:
+    """Desired velocities of one robot at further grid steps (grows a HeadingTrack)."""
+
+    def __init__(self, scenario: Scenario, robot: RobotSpec) -> None:
+        self.centre = scenario.virtual_centre
+        self.offset = robot.offset
+        self.period_ns = scenario.period_ns
+
+    def __call__(self, first: int, last: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        times = _grid(first, last, self.period_ns)
+        velocity = _sample_desired(self.centre, self.offset, times).velocity
+        return velocity[0], velocity[1]
+
+
+# --- the sampled-data bound ---------------------------------------------------------------------
+
+
+def _isotropic(scenario: Scenario) -> bool:
+    """True when every gain matrix is a multiple of the identity (rotation-invariant loop)."""
+    return all(r.gains.c_xe == r.gains.c_ye for r in scenario.robots) and all(
+        e.c_x == e.c_y for e in scenario.edges
+    )
+
+
+def _heading_distance(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """max over robots of the distance modulo pi between heading configurations [rad]."""
+    d = np.remainder(a - b + 0.5 * math.pi, math.pi) - 0.5 * math.pi
+    return np.asarray(np.max(np.abs(d), axis=-1), dtype=np.float64)
+
+
+def _checkpoints(
+    scenario: Scenario,
+    step: float,
+    near: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """Heading configurations ``(M, N)`` that cover, within ``step`` [rad], the configuration of
+    every control step (only of those within HEADING_STEP of ``near``, if given)."""
+    known = scenario._cache.get('tracks', {})
+    missing = [k for k, r in enumerate(scenario.robots) if r.id not in known]
+    if missing:
+        _sample_robots(scenario, missing)
+    tracks = [scenario.heading_track(i) for i in scenario.robot_ids]
+    relative = _isotropic(scenario)
+    chosen: list[NDArray[np.float64]] = []
+    current: NDArray[np.float64] | None = None
+    for first, last in _chunks(scenario.step_count):
+        block = np.stack([t.headings[first : last + 1] for t in tracks], axis=1)
+        if relative:
+            block = block - block[:, :1]
+        if near is not None:
+            block = block[_heading_distance(block, near) <= HEADING_STEP]
+        row = 0
+        while row < block.shape[0]:
+            if current is None:
+                current = block[row].copy()
+                chosen.append(current)
+                row += 1
+                continue
+            window = block[row : row + 512]
+            far = np.flatnonzero(_heading_distance(window, current) >= step)
+            if far.size == 0:
+                row += window.shape[0]
+                continue
+            row += int(far[0])
+            config = block[row]
+            distances = _heading_distance(np.asarray(chosen), config)
+            best = int(np.argmin(distances))
+            if distances[best] < step:
+                current = chosen[best]
+            else:
+                current = config.copy()
+                chosen.append(current)
+            row += 1
+    return np.asarray(chosen).reshape(-1, len(tracks))
+
+
+def _spectrum_bounds(
+    scenario: Scenario, configs: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(rho (M,), limit (M,))`` of the error Jacobian at heading configurations ``(M, N)``."""
+    speeds = scenario._cache['v_max']
+    worst = np.array([speeds[i] for i in scenario.robot_ids])
+    rho = np.zeros(configs.shape[0])
+    limit = np.full(configs.shape[0], math.inf)
+    batch = max(1, 2_000_000 // (9 * len(scenario.robots) ** 2))
+    for start in range(0, configs.shape[0], batch):
+        headings = configs[start : start + batch]
+        jac = error_jacobian(
+            headings,
+            np.broadcast_to(worst, headings.shape),
+            scenario.gains,
+            scenario.edges,
+            robot_ids=scenario.robot_ids,
+        )
+        with np.errstate(all='ignore'):
+            finite = bool(np.all(np.isfinite(jac)))
+            eigenvalues = np.linalg.eigvals(jac) if finite else jac[..., 0]
+        if not (finite and np.all(np.isfinite(eigenvalues))):
+            raise ScenarioError(
+                f'{scenario.source}: gains: the linearised closed loop is not finite '
+                '(gains or speeds too large)'
+            )
+        for m, values in enumerate(np.asarray(eigenvalues, dtype=np.complex128)):
+            rho[start + m], limit[start + m] = _bounds(values)
+    return rho, limit
+
+
+def period_analysis(scenario: Scenario) -> PeriodAnalysis:
+    """The sampled-data bound of a scenario (computed once, then cached).
+
+    The closed-loop error dynamics (4), (7), (8) are linearised about zero error along the
+    desired trajectory (:func:`~formation_ctrl.core.control_law.error_jacobian`, with each
+    robot's worst-case (largest) v^d over the run). Under a zero-order hold a mode lambda
+    becomes, to first order in the period T, the discrete mode 1 + T lambda, stable iff
+    T < 2 |Re lambda| / |lambda|^2 (= 2 / |lambda| for a real mode); zero modes are neutral for
+    any T and ignored (:data:`ZERO_MODE_TOLERANCE`).
+
+    Where it is evaluated: the Jacobian depends on time only through the desired headings, and
+    on each heading only modulo pi (turning one robot's heading by pi is a similarity, the signs
+    of its heading-error row and column); with isotropic gains (c_xe = c_ye, c_x = c_y) also
+    only on the headings relative to one robot. The spectrum is evaluated at heading
+    configurations chosen so that the configuration of *every* control step lies within
+    :data:`HEADING_STEP` (max over robots, modulo pi) of an evaluated one. The bound varies
+    slowly with the headings: the fast, along-heading modes are the eigenvalues of
+    A = U^T L U (U the unit heading vectors, L the gain Laplacian), and changing every heading
+    by at most d changes an eigenvalue a by at most 2 d sqrt(a ||L||) (first order), i.e. the
+    bound 2/a by a relative 2 d at its worst; at the worst configuration of the run, where that
+    first-order change vanishes, the miss is of order d^2. With d = HEADING_STEP / 2 the miss
+    is at most 5% at a crossing of two modes and about 0.1% at a smooth worst case (the paper
+    cases: identical to 4 digits to evaluating every control step, tests/unit/test_scenario.py).
+    """
+    cached = scenario._cache.get('period')
+    if isinstance(cached, PeriodAnalysis):
+        return cached
+    configs = _checkpoints(scenario, HEADING_STEP)
+    rho, limit = _spectrum_bounds(scenario, configs)
+    count = configs.shape[0]
+    worst = int(np.argmin(limit))
+    if math.isfinite(limit[worst]):
+        finer = _checkpoints(scenario, HEADING_STEP / REFINE, near=configs[worst])
+        fine_rho, fine_limit = _spectrum_bounds(scenario, finer)
+        rho = np.append(rho, fine_rho)
+        limit = np.append(limit, fine_limit)
+        count += finer.shape[0]
+    result = PeriodAnalysis(float(np.max(rho)), float(np.min(limit)), count)
+    if not (math.isfinite(result.rho) and result.limit > 0.0):
+        raise ScenarioError(
+            f'{scenario.source}: gains: the period bound is not a positive number '
+            f'(rho = {result.rho!r} 1/s, max stable period = {result.limit!r} s)'
+        )
+    scenario._cache['period'] = result
+    return result
 
 
 def _bounds(eigenvalues: NDArray[np.complex128]) -> tuple[float, float]:
     """``(fastest mode [1/s], max stable period [s])`` from eigenvalues of the Jacobian."""
-    size = np.abs(eigenvalues)
-    rho = float(np.max(size)) if size.size else 0.0
-    # Exactly-zero modes (consensus directions of C_i^e = 0, lost tracking axes) are neutral
-    # for any period; drop them with a relative tolerance.
-    keep = size > ZERO_MODE_TOLERANCE * max(rho, 1.0)
-    if not np.any(keep):
-        return rho, math.inf
-    lam = eigenvalues[keep]
-    periods = 2.0 * np.maximum(-lam.real, 0.0) / np.abs(lam) ** 2
+    with np.errstate(all='ignore'):
+        size = np.abs(eigenvalues)
+        rho = float(np.max(size)) if size.size else 0.0
+        # Exactly-zero modes (consensus directions of C_i^e = 0, lost tracking axes) are
+        # neutral for any period; drop them with a relative tolerance.
+        keep = size > ZERO_MODE_TOLERANCE * max(rho, 1.0)
+        if not np.any(keep):
+            return rho, math.inf
+        lam = eigenvalues[keep]
+        periods = 2.0 * np.maximum(-lam.real, 0.0) / np.abs(lam) ** 2
     return rho, float(np.min(periods))
 
 
 def fastest_mode(scenario: Scenario) -> float:
-    """Fastest closed-loop mode rho [1/s]: the largest |eigenvalue| of the error Jacobian.
-
-    The closed-loop error dynamics (4), (7), (8) are linearised about zero error along the
-    desired trajectory (:func:`~formation_ctrl.core.control_law.error_jacobian`: desired
-    headings at each time, each robot's worst-case (largest) v^d over the run) on the validation
-    grid of [0, duration]; rho is the largest |eigenvalue| over the grid.
-    """
-    return _bounds(_spectra(scenario, _check_trajectories(scenario)))[0]
+    """Fastest closed-loop mode rho [1/s]: the largest |eigenvalue| of the error Jacobian over
+    the run (see :func:`period_analysis`)."""
+    return period_analysis(scenario).rho
 
 
 def max_stable_period(scenario: Scenario) -> float:
     """Longest control period [s] for which the sampled linearised loop stays stable.
 
-    Under a zero-order hold, a mode lambda of the continuous loop becomes (to first order in
-    the period T) the discrete mode 1 + T lambda, which is stable iff |1 + T lambda| < 1, i.e.
-    T < 2 |Re lambda| / |lambda|^2 (= 2 / |lambda| for a real mode). The bound is the smallest
-    of these over all modes of the Jacobian (as in :func:`fastest_mode`) on the validation
-    grid; zero modes are ignored. A period T is accepted iff T * rho_s <= 1 with
+    The smallest 2 |Re lambda| / |lambda|^2 over the modes of the error Jacobian and the run
+    (see :func:`period_analysis`). A period T is accepted iff T * rho_s <= 1 with
     rho_s = 1 / max_stable_period (the sampled-data rate; rho_s = rho / 2 for a real mode).
     """
-    return _bounds(_spectra(scenario, _check_trajectories(scenario)))[1]
+    return period_analysis(scenario).limit
 
 
 def _check_period(
-    scenario: Scenario, period_ns: int, bounds: tuple[float, float], where: str
+    scenario: Scenario, period_ns: int, analysis: PeriodAnalysis, where: str
 ) -> None:
-    rho, limit = bounds
     period = period_ns * 1e-9
-    if period > limit:
+    if not period <= analysis.limit:
         raise ScenarioError(
             f'{scenario.source}: {where}: control period {period * 1e3:.4g} ms is too long for '
-            f'the gains: max stable period {limit * 1e3:.4g} ms (period * rho_s = '
-            f'{period / limit:.3g} > 1; fastest closed-loop mode rho = {rho:.4g} 1/s)'
+            f'the gains: max stable period {analysis.limit * 1e3:.4g} ms (period * rho_s = '
+            f'{period / analysis.limit:.3g} > 1; fastest closed-loop mode rho = '
+            f'{analysis.rho:.4g} 1/s)'
         )
 
 
 def check_period(scenario: Scenario, period_ns: int | None = None) -> None:
     """Raise ScenarioError if ``period_ns`` (default: the scenario's) exceeds the bound.
 
-    The bound is :func:`max_stable_period`.
+    The bound is :func:`max_stable_period` (computed once per scenario).
     """
     pns = scenario.period_ns if period_ns is None else int(period_ns)
-    bounds = _bounds(_spectra(scenario, _check_trajectories(scenario)))
-    _check_period(scenario, pns, bounds, 'period')
+    _check_period(scenario, pns, period_analysis(scenario), 'period')

@@ -10,32 +10,47 @@ With J = R(pi/2) (so that dR(th)/dth = R(th) J) and w = dtheta_vc/dt:
     p'  = p_vc'  + R (l' + w J l)
     p'' = p_vc'' + R (l'' + w' J l + 2 w J l' - w^2 l).
 
-The desired heading is theta_i^d = theta_vc^d + atan2 of p' expressed in the VC frame, which is
-continuous as long as that vector keeps a positive component along the VC heading (the robot
-never moves backwards in the VC frame; the scenario validation checks it); v_i^d = |p'| and
-omega_i^d = (p'_x p''_y - p'_y p''_x) / |p'|^2.
+v_i^d = |p'| and omega_i^d = (p'_x p''_y - p'_y p''_x) / |p'|^2. The desired heading theta_i^d is
+the angle of p' *continued without jumps along time* (no side slip): a :class:`HeadingTrack`,
+built once per robot from the scenario, holds that angle unwrapped at the control-step times,
+and ``theta_i^d(t)`` is ``atan2(p'_y, p'_x)`` placed on the branch (2 pi k) nearest the track's
+linear interpolation at t (:meth:`HeadingTrack.angle`). It is a pure function of t and p', so
+the reference simulators (at any time, in any order) and every controller (at grid times in
+lockstep, at odometry stamps in real time) compute the same theta_i^d. It is defined whenever
+p' stays away from zero (the scenario validation checks v_i^d >= ``min_desired_speed``); the
+robot may move in any direction relative to the VC heading (backwards, sideways, a formation
+rotating relative to its path).
+
+Without a track (``heading=None``), :func:`desired_state` returns the VC-relative branch
+theta_vc^d + atan2 of p' in the VC frame (in (-pi, pi] around theta_vc^d); the track starts on
+that branch at t = 0, so both agree while the relative angle stays in (-pi/2, pi/2).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.expressions import TimeFunction
 
 __all__ = [
     'DesiredState',
+    'HeadingTrack',
     'Offset',
     'Reference',
     'SampledDesired',
     'VirtualCentre',
+    'VelocitySampler',
     'desired_state',
+    'sample_centre',
     'sample_desired',
+    'unwrap_from',
 ]
 
 Vector = NDArray[np.float64]
@@ -113,14 +128,19 @@ def desired_state(
     l: VectorLike,  # noqa: E741 (the paper's l_i^d)
     dl: VectorLike,
     ddl: VectorLike,
+    *,
+    heading: HeadingTrack | None = None,
+    t: float = 0.0,
 ) -> DesiredState:
     """Eq. (2) and its exact first and second time derivatives for one robot.
 
     ``ref`` is the VC state; ``l, dl, ddl (2,)`` the offset and its derivatives [m, m/s, m/s^2;
     VC frame]. Returns the :class:`DesiredState` (world frame). theta is
-    ``ref.theta + atan2(w_y, w_x)`` with ``w = R(ref.theta)^T p'`` (velocity in the VC frame).
-    If the desired velocity is zero, theta is ``ref.theta`` and omega is 0 (the scenario
-    validation rejects such trajectories).
+    ``heading.angle(t, atan2(p'_y, p'_x))`` (the continued angle, see the module docstring) if a
+    :class:`HeadingTrack` is given, else ``ref.theta + atan2(w_y, w_x)`` with
+    ``w = R(ref.theta)^T p'`` (velocity in the VC frame). If the desired velocity is zero,
+    theta is the track's guide (or ``ref.theta``) and omega is 0 (the scenario validation
+    rejects such trajectories).
     """
     c = math.cos(ref.theta)
     s = math.sin(ref.theta)
@@ -144,16 +164,15 @@ def desired_state(
     vy = vcy + s * ax + c * ay
     accx = acx + c * bx - s * by
     accy = acy + s * bx + c * by
-    # Desired velocity expressed in the VC frame: R^T p'.
-    wx = c * vx + s * vy
-    wy = -s * vx + c * vy
     speed_sq = vx * vx + vy * vy
-    if speed_sq > 0.0:
-        theta = ref.theta + math.atan2(wy, wx)
-        omega = (vx * accy - vy * accx) / speed_sq
+    if heading is not None:
+        theta = heading.angle(t, math.atan2(vy, vx)) if speed_sq > 0.0 else heading.guide(t)
+    elif speed_sq > 0.0:
+        # Desired velocity expressed in the VC frame: R^T p'.
+        theta = ref.theta + math.atan2(-s * vx + c * vy, c * vx + s * vy)
     else:
         theta = ref.theta
-        omega = 0.0
+    omega = (vx * accy - vy * accx) / speed_sq if speed_sq > 0.0 else 0.0
     return DesiredState(
         np.array((px, py)),
         np.array((vx, vy)),
@@ -162,6 +181,108 @@ def desired_state(
         math.sqrt(speed_sq),
         omega,
     )
+
+
+#: Samples ``(vx, vy)`` of the desired velocity at grid steps k0..k1 (inclusive) [m/s].
+VelocitySampler = Callable[[int, int], tuple[NDArray[np.float64], NDArray[np.float64]]]
+
+
+class HeadingTrack:
+    """The desired heading of one robot continued without jumps, as a pure function of time.
+
+    ``headings`` [rad] holds the angle of the desired velocity at the control-step times
+    t_k = step_time(k, period_ns), k = 0, 1, ..., unwrapped (consecutive samples differ by less
+    than pi/4; the scenario validation checks it over [0, duration]). :meth:`guide`
+    interpolates it linearly; :meth:`angle` puts an angle known modulo 2 pi on the branch
+    nearest the guide: ``a + 2 pi round((guide - a) / 2 pi)``, so the result depends on the
+    guide only through the chosen integer branch and is bit-for-bit the same wherever it is
+    computed.
+
+    Why this is the continuous heading: if the true heading moves by less than pi/2 within every
+    grid interval, it stays within pi/2 of the interval's first sample, and the guide (between
+    two samples less than pi/2 apart) within pi/2 of it too, so guide and true heading differ by
+    less than pi and the nearest branch is the true one.
+
+    Past the last sample the track grows on demand with ``extend`` (samples of the desired
+    velocity further along the same grid, unwrapped from the last sample; not validated), or,
+    without it, extrapolates with the last increment. Before t = 0 it extrapolates with the
+    first increment.
+    """
+
+    __slots__ = ('period_ns', '_headings', '_size', '_scale', '_extend')
+
+    def __init__(
+        self,
+        period_ns: int,
+        headings: NDArray[np.float64],
+        extend: VelocitySampler | None = None,
+    ) -> None:
+        values = np.array(headings, dtype=np.float64)
+        if int(period_ns) < 1 or values.ndim != 1 or values.size < 2:
+            raise FormationError('HeadingTrack needs period_ns >= 1 and at least two headings')
+        self.period_ns = int(period_ns)
+        self._headings = values
+        self._size = values.size
+        self._scale = 1e9 / self.period_ns
+        self._extend = extend
+
+    @classmethod
+    def from_velocity(
+        cls,
+        period_ns: int,
+        vx: NDArray[np.float64],
+        vy: NDArray[np.float64],
+        initial: float,
+        extend: VelocitySampler | None = None,
+    ) -> HeadingTrack:
+        """A track from desired velocities ``(K+1,)`` [m/s; world] at grid steps 0..K.
+
+        ``initial`` [rad] chooses the branch at t = 0 (the sample nearest to it modulo 2 pi).
+        """
+        return cls(period_ns, unwrap_from(np.arctan2(vy, vx), initial), extend)
+
+    @property
+    def headings(self) -> NDArray[np.float64]:
+        """The unwrapped samples so far, shape ``(K+1,)`` [rad] (a read-only view)."""
+        view = self._headings[: self._size]
+        view.flags.writeable = False
+        return view
+
+    def _grow(self, needed: int) -> None:
+        """Sample the grid up to at least step ``needed`` (needs ``extend``)."""
+        if self._extend is None:
+            raise FormationError('HeadingTrack cannot grow without a velocity sampler')
+        last = self._size - 1
+        stop = max(needed, last + max(1024, last // 2))
+        vx, vy = self._extend(last, stop)
+        more = unwrap_from(np.arctan2(vy, vx), float(self._headings[last]))[1:]
+        if self._size + more.size > self._headings.size:
+            grown = np.empty(2 * (self._size + more.size))
+            grown[: self._size] = self._headings[: self._size]
+            self._headings = grown
+        self._headings[self._size : self._size + more.size] = more
+        self._size += more.size
+
+    def guide(self, t: float) -> float:
+        """The interpolated unwrapped heading at time t [s] (any real t)."""
+        x = t * self._scale
+        k = max(math.floor(x), 0)
+        if k > self._size - 2 and self._extend is not None:
+            self._grow(k + 1)
+        k = min(k, self._size - 2)
+        h0 = float(self._headings[k])
+        return h0 + (x - k) * (float(self._headings[k + 1]) - h0)
+
+    def angle(self, t: float, wrapped: float) -> float:
+        """``wrapped`` [rad, any branch] placed on the branch nearest :meth:`guide` at t."""
+        return wrapped + math.tau * round((self.guide(t) - wrapped) / math.tau)
+
+
+def unwrap_from(angles: NDArray[np.float64], initial: float) -> NDArray[np.float64]:
+    """``angles (K,)`` [rad] unwrapped (jumps > pi removed) and moved by 2 pi m so that the
+    first is the branch nearest ``initial`` [rad]."""
+    unwrapped = np.unwrap(np.asarray(angles, dtype=np.float64))
+    return unwrapped + math.tau * round((float(initial) - float(unwrapped[0])) / math.tau)
 
 
 class SampledDesired(NamedTuple):
@@ -183,14 +304,29 @@ class SampledDesired(NamedTuple):
     forward: NDArray[np.float64]
 
 
+def sample_centre(centre: VirtualCentre, times: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Values and derivatives of the VC's x, y, theta at ``times (K,)``: shape ``(3, 3, K)``.
+
+    ``[f, order, k]`` with f = x, y, theta and order 0, 1, 2 (see TimeFunction.sample).
+    """
+    return np.stack([f.sample(times) for f in (centre.x, centre.y, centre.theta)])
+
+
 def sample_desired(
-    centre: VirtualCentre, offset: Offset, times: NDArray[np.float64]
+    centre: VirtualCentre,
+    offset: Offset,
+    times: NDArray[np.float64],
+    *,
+    centre_samples: NDArray[np.float64] | None = None,
 ) -> SampledDesired:
     """Vectorised :func:`desired_state` over ``times (K,)`` [s] (used by the validation).
 
-    Raises :class:`~formation_ctrl.core.errors.ExpressionError` if an expression is not finite.
+    ``centre_samples`` (from :func:`sample_centre` at the same times) saves sampling the VC
+    again for every robot. ``theta`` is the VC-relative branch (as :func:`desired_state`
+    without a track). Raises :class:`~formation_ctrl.core.errors.ExpressionError` if an
+    expression is not finite.
     """
-    x, y, th = (f.sample(times) for f in (centre.x, centre.y, centre.theta))
+    x, y, th = sample_centre(centre, times) if centre_samples is None else centre_samples
     lx, ly = (f.sample(times) for f in (offset.x, offset.y))
     c = np.cos(th[0])
     s = np.sin(th[0])
