@@ -68,56 +68,26 @@ class Role:
         return install / self.package / 'lib' / self.package / self.executable
 
 
+def _names(text: str) -> frozenset[str]:
+    return frozenset(text.split())
+
+
 ROLES: Mapping[str, Role] = {
     role.name: role
     for role in (
-        Role(
-            'sim',
-            'the simulator',
-            'unicycle_sim',
-            'unicycle_sim',
-            frozenset(
-                {
-                    'scenario', 'lockstep', 'rate', 'real_time_factor', 'duration',
-                    'cmd_timeout', 'deadline', 'twist_commands', 'contact_distance',
-                    'wait_for_stack', 'wait_for_nodes', 'startup_timeout', 'step_timeout',
-                    'clock_period', 'progress_period', 'summary',
-                }
-            ),
-        ),
-        Role(
-            'virtual_center',
-            'the virtual centre',
-            'formation_ctrl',
-            'virtual_center',
-            frozenset({'scenario', 'lead_time'}),
-        ),
-        Role(
-            'controller',
-            'the controllers',
-            'formation_ctrl',
-            'controller',
-            frozenset(
-                {
-                    'scenario', 'robot_id', 'lockstep', 'stale_after', 'v_max', 'omega_max',
-                    'link_delay_steps', 'link_loss', 'link_seed', 'wait_for_neighbours',
-                    'status_period',
-                }
-            ),
-        ),
-        Role(
-            'recorder',
-            'the recorder',
-            'formation_ctrl',
-            'recorder',
-            frozenset(
-                {
-                    'topics', 'scenario', 'all_topics', 'exclude', 'discovery_period', 'output',
-                    'bags_root', 'name', 'log_time', 'flush_period', 'compression',
-                    'chunk_size', 'qos_depth', 'report_period', 'drain_quiet', 'drain_timeout',
-                }
-            ),
-        ),
+        Role('sim', 'the simulator', 'unicycle_sim', 'unicycle_sim', _names("""
+            scenario lockstep rate real_time_factor duration cmd_timeout deadline
+            twist_commands contact_distance wait_for_stack wait_for_nodes startup_timeout
+            step_timeout clock_period progress_period summary""")),
+        Role('virtual_center', 'the virtual centre', 'formation_ctrl', 'virtual_center',
+             _names('scenario lead_time')),
+        Role('controller', 'the controllers', 'formation_ctrl', 'controller', _names("""
+            scenario robot_id lockstep stale_after v_max omega_max link_delay_steps link_loss
+            link_seed wait_for_neighbours status_period""")),
+        Role('recorder', 'the recorder', 'formation_ctrl', 'recorder', _names("""
+            topics scenario all_topics exclude discovery_period output bags_root name log_time
+            flush_period compression chunk_size qos_depth report_period drain_quiet
+            drain_timeout""")),
     )
 }  # fmt: skip
 

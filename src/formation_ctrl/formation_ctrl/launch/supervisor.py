@@ -273,7 +273,6 @@ class Supervisor:
                 )
         elif first is not None:
             assert first.code is not None
-            first.failed = True
             self._say(
                 f'node {first.spec.name} died ({describe_exit(first.code)}) before the run '
                 f'ended; last lines of its log:'
@@ -326,17 +325,17 @@ class Supervisor:
         )
 
     def _judge(self) -> RunResult:
+        """Who failed (and say so for those stopped), and the exit code."""
         first = self._first_exit()
-        code = EXIT_OK
+        if first is not None:
+            first.failed = first.spec.role != 'sim' or first.code != 0
         for child in self.children.values():
-            if child.failed or child is first or child.code is None:
+            if child is first or child.code is None:
                 continue
             if child.spec.role == 'recorder':
                 child.failed = child.killed or child.code != 0
                 if child.failed:
-                    how = (
-                        'was killed' if child.killed else f'ended with {describe_exit(child.code)}'
-                    )
+                    how = 'was killed' if child.killed else f'ended ({describe_exit(child.code)})'
                     self._say(f'the recorder failed: it {how}; see {child.spec.log}')
             elif not child.killed and child.code not in _CLEAN_STOP:
                 child.failed = True
@@ -345,13 +344,6 @@ class Supervisor:
                     f'node {child.spec.name} failed {when} ({describe_exit(child.code)}); '
                     f'see {child.spec.log}'
                 )
-        if any(c.failed for c in self.children.values()) or self._start_failed:
-            code = EXIT_FAILED
-        if first is not None and first.spec.role == 'sim' and first.code:
-            first.failed = True
-            code = first.code if first.code > 0 else EXIT_FAILED
-        if self._signals:
-            code = EXIT_INTERRUPTED
         exits = {
             name: ExitStatus(name, c.spec.role, c.code, c.cpu, c.killed, c.failed)
             for name, c in self.children.items()
@@ -361,6 +353,15 @@ class Supervisor:
             exits[self._start_failed] = ExitStatus(
                 self._start_failed, role, None, 0.0, False, True
             )
+        if self._signals:
+            code = EXIT_INTERRUPTED
+        elif first is not None and first.spec.role == 'sim' and first.failed:
+            assert first.code is not None
+            code = first.code if first.code > 0 else EXIT_FAILED
+        elif any(status.failed for status in exits.values()):
+            code = EXIT_FAILED
+        else:
+            code = EXIT_OK
         ended_by = None if self._signals or first is None else first.spec.name
         return RunResult(code, bool(self._signals), ended_by, exits)
 
