@@ -132,14 +132,16 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(measure(n, args.duration, args.rate, args.repeat, Path(tmp)))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     print(f'imports (numpy, sympy, yaml, formation_ctrl.core): {IMPORT_SECONDS:.2f} s\n')
-    print('| robots | steps | file | full validation | trusted load | trusted + 1 track '
-          '| spectra | max stable period |')
+    print(
+        '| robots | steps | file | full validation | trusted load | trusted + 1 track '
+        '| spectra | max stable period |'
+    )
     print('|---|---|---|---|---|---|---|---|')
     for r in rows:
         print(
-            f"| {r['robots']} | {r['steps']} | {r['bytes'] / 1024:.0f} kB | {r['full_s']:.2f} s "
-            f"| {r['trusted_s'] * 1e3:.0f} ms | {r['trusted_track_s'] * 1e3:.0f} ms "
-            f"| {r['checkpoints']} | {r['max_stable_period_ms']:.1f} ms |"
+            f'| {r["robots"]} | {r["steps"]} | {r["bytes"] / 1024:.0f} kB | {r["full_s"]:.2f} s '
+            f'| {r["trusted_s"] * 1e3:.0f} ms | {r["trusted_track_s"] * 1e3:.0f} ms '
+            f'| {r["checkpoints"]} | {r["max_stable_period_ms"]:.1f} ms |'
         )
     if args.json is not None:
         args.json.write_text(

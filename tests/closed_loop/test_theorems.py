@@ -15,7 +15,11 @@ from formation_ctrl.core.scenario import parse_scenario
 
 from .conftest import continuous, paper, paper_mapping, sampled, without_perturbations
 
-TRACKING = ('paper_tracking_connected', 'paper_tracking_disconnected')
+TRACKING = (
+    'paper_tracking_connected',
+    'paper_tracking_disconnected',
+    'paper_tracking_connected_printed',
+)
 
 
 def _at(t: np.ndarray, time: float) -> int:
@@ -35,7 +39,7 @@ def test_theorem_3_1_drives_every_tracking_error_to_zero(name: str) -> None:
 
 @pytest.mark.parametrize(
     'name',
-    ['paper_tracking_connected', 'paper_tracking_disconnected', 'paper_coordination_connected'],
+    [*TRACKING, 'paper_coordination_connected'],
 )
 def test_v_never_increases_between_perturbations(name: str) -> None:
     run = continuous(name)

@@ -24,7 +24,8 @@ from formation_ctrl.core.controller_core import (
 )
 from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.expressions import TimeFunction
-from formation_ctrl.core.reference import _Law
+from formation_ctrl.core.kinematics import arc_step
+from formation_ctrl.core.reference import _Law, simulate_sampled
 from formation_ctrl.core.scenario import Scenario, parse_scenario
 from formation_ctrl.core.timebase import step_of, step_time
 from formation_ctrl.core.trajectory import Offset, Reference, VirtualCentre
@@ -576,7 +577,57 @@ def test_desired_from_reference_is_the_scenarios_desired_state() -> None:
     sc = _scenario(TRACKING)
     offset: Offset = sc.robot(2).offset
     for t in (0.0, 12.5, 59.0):
-        got = desired_from_reference(sc.virtual_centre.reference(t), offset, t)
+        ref = sc.virtual_centre.reference(t)
+        got = desired_from_reference(ref, offset, t, sc.heading_track(2))
         want = sc.desired_state(2, t)
         np.testing.assert_array_equal(got.position, want.position)
         assert (got.theta, got.v, got.omega) == (want.theta, want.v, want.omega)
+
+
+# --- the continued desired heading: lockstep and real time -------------------------------------
+
+PRINTED = 'paper_tracking_connected_printed'
+
+
+def test_a_config_carries_the_robots_heading_track_from_the_scenario() -> None:
+    sc = _scenario(PRINTED)
+    for rid in sc.robot_ids:
+        assert ControllerConfig.from_scenario(sc, rid).heading is sc.heading_track(rid)
+
+
+def test_lockstep_controllers_equal_the_sampled_reference_when_robots_move_backwards() -> None:
+    """The printed IV-A case: at t = 0 every desired velocity points backwards in the VC frame."""
+    sc = _scenario(PRINTED)
+    reference = simulate_sampled(sc, t_end=2.0)
+    controllers = {
+        rid: RobotController(ControllerConfig.from_scenario(sc, rid)) for rid in sc.robot_ids
+    }
+    q = np.stack([r.initial_pose for r in sc.robots], axis=1)
+    for k in range(reference.t.size):
+        t = step_time(k, sc.period_ns)
+        # Odometry carries the heading wrapped; unwrapping it again rounds (1e-14).
+        np.testing.assert_allclose(q, reference.poses[k], rtol=0, atol=1e-9)
+        ref = sc.virtual_centre.reference(t)
+        samples = {
+            rid: controllers[rid].observe(k, t, q[0, c], q[1, c], wrap_angle(q[2, c]), ref, t)
+            for c, rid in enumerate(sc.robot_ids)
+        }
+        u = np.array([[*_commands(sc, controllers, samples)[rid][:2]] for rid in sc.robot_ids]).T
+        np.testing.assert_allclose(u, reference.inputs[k], rtol=1e-12, atol=1e-9)
+        q = arc_step(q, u[0], u[1], sc.period)
+
+
+def test_real_time_observations_between_grid_times_keep_the_desired_heading_continuous() -> None:
+    sc = _scenario(PRINTED)
+    controller = RobotController(ControllerConfig.from_scenario(sc, 3))
+    thetas = []
+    for k in range(0, 12000, 7):
+        ref_t = step_time(k, PERIOD_NS)
+        t = ref_t + 0.0031  # an odometry stamp between two grid times
+        ref = sc.virtual_centre.reference(ref_t)
+        sample = controller.observe(k, t, 0.0, 0.0, 0.0, ref, ref_t)
+        assert sample.desired.theta == pytest.approx(sc.desired_state(3, t).theta, abs=1e-6)
+        thetas.append(sample.desired.theta)
+    steps = np.diff(thetas)
+    assert np.max(np.abs(steps)) < 0.05  # 60 s of a formation turning against its path
+    assert thetas[-1] - thetas[0] == pytest.approx(-0.13 * 59.99 + 0.0, abs=0.2)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -119,6 +120,7 @@ def test_anything_outside_the_whitelist_is_rejected(text: str, match: str) -> No
         ('(-8)**(1/3)', r'constant sub-expression evaluates to'),
         ('1/(t - t)', r'constant sub-expression cannot be evaluated'),
         ('1/(t - t + 0*sin(t))', r'not finite and real|cannot be evaluated'),
+        ('(-1)**t', r'not finite and real'),
         (float('nan'), r'non-finite number'),
         (float('inf'), r'non-finite number'),
         (None, r'expected a number or an expression string'),
@@ -134,7 +136,7 @@ def test_non_finite_or_complex_constants_are_rejected_when_parsed(
 
 @pytest.mark.parametrize(
     ('text', 't'),
-    [('exp(1000*t)', 1.0), ('sqrt(t - 1)', 0.5), ('log(t)', 0.0), ('(-1)**t', 0.5)],
+    [('exp(1000*t)', 1.0), ('sqrt(t - 1)', 0.5), ('log(t)', 0.0), ('asin(t)', 2.0)],
 )
 def test_evaluation_errors_name_the_key_path_and_the_time(text: str, t: float) -> None:
     f = TimeFunction.parse(text, 'robots[2].offset.x')
@@ -161,3 +163,53 @@ def test_parsed_function_is_a_smooth_real_of_time() -> None:
     assert f(0.0) == pytest.approx(0.5, abs=1e-15)
     assert math.isclose(f.derivatives(0.0)[2], 3 * 0.13**2, rel_tol=1e-14)
     assert 'TimeFunction' in repr(f)
+
+
+@pytest.mark.parametrize(
+    ('text', 'function'),
+    [
+        ('sqrt((t - 10)**2)', 'Abs'),
+        ('sqrt(t**2)', 'Abs'),
+        ('sqrt(sin(t)**2)', 'Abs'),
+        ('t*sqrt((t - 1)**2) + 1', 'Abs'),
+    ],
+)
+def test_texts_that_sympy_turns_into_non_smooth_functions_are_refused_before_differentiation(
+    text: str, function: str
+) -> None:
+    with pytest.raises(
+        ExpressionError, match=rf'robots\[0\]\.offset\.x: not smooth: .*{function}'
+    ):
+        TimeFunction.parse(text, 'robots[0].offset.x')
+
+
+@pytest.mark.parametrize(
+    ('text', 'match'),
+    [
+        ('sin(' * 40 + 't' + ')' * 40, r'nested deeper than 20 levels \(43\)'),
+        ('-' * 100 + 't', r'nested deeper than 20 levels'),
+        ('t**' * 30 + 't', r'nested deeper than 20 levels'),
+        ('(' * 300 + 't' + ')' * 300, r'syntax error|cannot be parsed'),
+        ('t' + '*t' * 300, r'more than 400 nodes'),
+        ('9' * 400 + '*t', r'integer literal longer than 300 digits'),
+        ('t' * 1001, r'longer than 1000 characters'),
+    ],
+)
+def test_deep_large_or_complex_expressions_are_refused_quickly_with_a_short_message(
+    text: str, match: str
+) -> None:
+    start = time.perf_counter()
+    with pytest.raises(ExpressionError, match=match) as caught:
+        TimeFunction.parse(text, 'w')
+    assert time.perf_counter() - start < 5.0
+    assert len(str(caught.value)) < 400
+
+
+def test_equal_texts_share_one_compiled_expression_and_constants_need_no_sympy() -> None:
+    a = TimeFunction.parse('0.3*sin(0.7*t) + 2', 'a')
+    b = TimeFunction.parse('0.3*sin(0.7*t) + 2', 'b')
+    assert a._compiled is b._compiled and (a.where, b.where) == ('a', 'b')
+    c = TimeFunction.parse('-0.309017', 'c')
+    assert c.constant == -0.309017 and c.derivatives(3.0) == (-0.309017, 0.0, 0.0)
+    assert TimeFunction.parse('-0.3/sqrt(3)', 'd').constant == pytest.approx(-0.3 / math.sqrt(3))
+    assert TimeFunction.parse('0.13*t', 'e').constant is None

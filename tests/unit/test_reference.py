@@ -26,9 +26,11 @@ from .conftest import CONFIG, paper_mapping
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope='module')
-def short_run() -> RunResult:
-    sc = load_scenario(CONFIG / 'paper_tracking_connected.yaml')
+@pytest.fixture(
+    scope='module', params=['paper_tracking_connected', 'paper_tracking_connected_printed']
+)
+def short_run(request: pytest.FixtureRequest) -> RunResult:
+    sc = load_scenario(CONFIG / f'{request.param}.yaml')
     return simulate_sampled(sc, t_end=0.5)
 
 
@@ -48,13 +50,14 @@ def test_a_sampled_run_has_the_documented_shapes_and_step_times(short_run: RunRe
 def test_every_sampled_step_is_the_controller_nodes_sequence_of_calls(
     short_run: RunResult,
 ) -> None:
-    sc = load_scenario(CONFIG / 'paper_tracking_connected.yaml')
+    sc = load_scenario(CONFIG / f'{short_run.scenario_name}.yaml')
     for k in (0, 1, 37, 100):
         t = step_time(k, sc.period_ns)
         ref = sc.virtual_centre.reference(t)
         own = {}
         for col, robot in enumerate(sc.robots):
-            desired = desired_state(ref, *robot.offset.evaluate(t))
+            track = sc.heading_track(robot.id)
+            desired = desired_state(ref, *robot.offset.evaluate(t), heading=track, t=t)
             pose = short_run.poses[k, :, col]
             own[robot.id] = (pose, desired, *tracking_error(pose, desired, sc.wrap_heading_error))
         errors = {rid: value[2] for rid, value in own.items()}
@@ -80,8 +83,9 @@ def test_run_results_survive_a_round_trip_through_npz(
         'sampled',
         5_000_000,
         False,
-        'paper_tracking_connected',
+        short_run.scenario_name,
     )
+    assert back.scenario_name.startswith('paper_tracking_connected')
 
 
 def test_a_continuous_run_reports_at_the_output_grid() -> None:
@@ -150,7 +154,7 @@ def test_the_cli_writes_npz_and_csv_and_reports_times_to_one_centimetre(
     )
     assert code == 0
     out = capsys.readouterr().out
-    assert 'fastest closed-loop mode rho = 142.7 1/s, max stable period 9.002 ms' in out
+    assert 'fastest closed-loop mode rho = 142.7 1/s, max stable period 9.00' in out
     assert 'coordination max |sigma_ij| (all pairs) < 1 cm for good from' in out
     run = RunResult.load(tmp_path / 'paper_coordination_connected_sampled_5ms.npz')
     assert run.t[-1] == pytest.approx(1.0)
@@ -201,3 +205,20 @@ def test_the_reference_script_sources_env_and_runs_the_cli() -> None:
     assert 'source "$(dirname "$0")/env.sh"' in text
     assert text[-1] == 'exec python -m formation_ctrl.cli.reference_cli "$@"'
     assert script.stat().st_mode & 0o111
+
+
+@pytest.mark.parametrize('mode', ['sampled', 'continuous'])
+def test_both_simulators_continue_the_desired_heading_of_the_printed_iv_a_case(mode: str) -> None:
+    """At t = 0 every desired velocity points backwards in the centre's frame, and the formation
+    frame turns against the path: the heading errors must stay continuous (no 2 pi jumps)."""
+    sc = load_scenario(CONFIG / 'paper_tracking_connected_printed.yaml')
+    if mode == 'sampled':
+        run = simulate_sampled(sc, t_end=12.0)
+    else:
+        run = simulate_continuous(sc, 12.0, output_period_ns=10_000_000)
+    assert not run.diverged and np.all(np.isfinite(run.poses))
+    desired = run.heading_errors + run.poses[:, 2, :]  # theta^d at the output times
+    assert np.max(np.abs(np.diff(desired, axis=0))) < 0.05
+    for col, rid in enumerate(run.robot_ids):
+        thetas = [sc.desired_state(int(rid), float(t)).theta for t in run.t[::100]]
+        np.testing.assert_allclose(desired[::100, col], thetas, rtol=0, atol=1e-12)

@@ -284,7 +284,7 @@ INVALID: list[tuple[str, Mutation, str]] = [
     (
         'deeply nested expression',
         _set('virtual_centre.y', 'sin(' * 40 + 't' + ')' * 40),
-        r'virtual_centre\.y: expression nested deeper than 32 levels',
+        r'virtual_centre\.y: expression nested deeper than 20 levels',
     ),
     ('string duration', _set('duration', '60'), r"duration: expected a number \(got '60'\)"),
     (
@@ -402,7 +402,9 @@ def test_every_invalid_scenario_is_a_scenario_error_naming_file_key_and_value(
 
 
 def test_a_mapping_is_required_at_the_top_level() -> None:
-    with pytest.raises(ScenarioError, match=r'under_test\.yaml: : expected a mapping'):
+    with pytest.raises(
+        ScenarioError, match=r'under_test\.yaml: \(top level\): expected a mapping'
+    ):
         parse_scenario([1, 2], SOURCE)
 
 

@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.expressions import TimeFunction
 from formation_ctrl.core.trajectory import (
     DesiredState,
+    HeadingTrack,
     Offset,
     Reference,
     VirtualCentre,
@@ -135,3 +137,90 @@ def test_desired_state_never_modifies_its_inputs() -> None:
     for before, after in zip(copies[0], parts, strict=True):
         np.testing.assert_array_equal(before, after)
     np.testing.assert_array_equal(copies[1], ref.position)
+
+
+# --- HeadingTrack: the desired heading continued along time ------------------------------------
+
+PERIOD_NS = 5_000_000
+
+
+def _spinning_track(rate: float = 2.0, steps: int = 2000) -> HeadingTrack:
+    """A heading turning at ``rate`` [rad/s]: theta(t) = rate t, sampled every 5 ms."""
+    t = np.arange(steps + 1) * PERIOD_NS * 1e-9
+    return HeadingTrack.from_velocity(PERIOD_NS, np.cos(rate * t), np.sin(rate * t), 0.0)
+
+
+def test_a_track_unwraps_its_samples_from_the_initial_branch() -> None:
+    track = _spinning_track()
+    np.testing.assert_allclose(track.headings, 2.0 * np.arange(2001) * 0.005, atol=1e-12)
+    shifted = HeadingTrack.from_velocity(PERIOD_NS, np.ones(3), np.zeros(3), 4 * math.pi + 0.1)
+    np.testing.assert_array_equal(shifted.headings, [4 * math.pi] * 3)
+
+
+@pytest.mark.parametrize('t', [0.0, 0.0025, 1.2345, 9.999, 10.0])
+def test_the_angle_is_the_velocity_angle_on_the_branch_of_the_continued_heading(t: float) -> None:
+    track = _spinning_track()
+    wrapped = math.atan2(math.sin(2.0 * t), math.cos(2.0 * t))
+    assert track.angle(t, wrapped) == pytest.approx(2.0 * t, abs=1e-9)
+    assert track.angle(t, wrapped + 6 * math.pi) == pytest.approx(
+        track.angle(t, wrapped), abs=1e-14
+    )
+
+
+def test_the_angle_depends_on_the_guide_only_through_its_branch() -> None:
+    track = _spinning_track()
+    angle = 0.3
+    assert track.angle(0.15, angle) == angle  # guide 0.3
+    assert track.angle(3.0, angle) == angle + 2 * math.pi  # guide 6.0
+
+
+def test_the_track_is_a_pure_function_of_time_in_any_order_of_evaluation() -> None:
+    track = _spinning_track()
+    times = np.random.default_rng(3).uniform(-0.1, 10.5, 500)
+    first = [track.guide(float(t)) for t in times]
+    again = [track.guide(float(t)) for t in times[::-1]][::-1]
+    assert first == again
+
+
+def test_a_track_extrapolates_with_its_end_increments_and_grows_on_demand() -> None:
+    track = _spinning_track(steps=10)  # covers [0, 0.05] s
+    assert track.guide(-0.01) == pytest.approx(-0.02, abs=1e-12)
+    assert track.guide(1.0) == pytest.approx(2.0, abs=1e-12)
+    calls: list[tuple[int, int]] = []
+
+    def velocity(first: int, last: int) -> tuple[np.ndarray, np.ndarray]:
+        calls.append((first, last))
+        t = np.arange(first, last + 1) * PERIOD_NS * 1e-9
+        return np.cos(-3.0 * t), np.sin(-3.0 * t)  # turns the other way from step 10 on
+
+    grown = HeadingTrack(PERIOD_NS, _spinning_track(steps=10).headings, velocity)
+    assert grown.guide(20.0) < -50.0  # followed the turn for 20 s: no jump
+    assert calls[0][0] == 10 and calls[-1][1] >= 4000
+
+
+def test_a_track_needs_a_period_and_two_samples() -> None:
+    with pytest.raises(FormationError, match='at least two headings'):
+        HeadingTrack(PERIOD_NS, np.zeros(1))
+    with pytest.raises(FormationError, match='period_ns >= 1'):
+        HeadingTrack(0, np.zeros(4))
+
+
+def test_desired_state_with_a_track_continues_the_heading_of_a_backwards_robot() -> None:
+    # The VC drives backwards (-x) while facing +x: every robot's velocity points backwards.
+    centre = _centre('5 - 0.3*t', '0', '0.1*sin(t)')
+    offset = _offset('0', '0')
+    times = np.arange(2001, dtype=np.float64) * (PERIOD_NS * 1e-9)
+    sampled = sample_desired(centre, offset, times)
+    vx, vy = sampled.velocity
+    track = HeadingTrack.from_velocity(PERIOD_NS, vx, vy, float(sampled.theta[0]))
+    thetas = [
+        desired_state(centre.reference(t), *offset.evaluate(t), heading=track, t=t).theta
+        for t in np.linspace(0.0, 10.0, 997)
+    ]
+    assert np.max(np.abs(np.diff(thetas))) < 0.01
+    assert abs(thetas[0] - math.pi) < 1e-12  # the VC-relative branch at t = 0
+    without = [
+        desired_state(centre.reference(t), *offset.evaluate(t)).theta
+        for t in np.linspace(0.0, 10.0, 997)
+    ]
+    assert np.max(np.abs(np.diff(without))) > 6.0  # the old formula jumps by 2 pi

@@ -75,7 +75,7 @@ MAX_EXPRESSION_CHARS = 1000
 #: Most syntax-tree nodes of one expression.
 MAX_EXPRESSION_NODES = 400
 #: Deepest nesting of one expression (calls, operators, parentheses) [levels].
-MAX_EXPRESSION_DEPTH = 32
+MAX_EXPRESSION_DEPTH = 20
 #: Most distinct sympy sub-expressions of f, f' and f'' together.
 MAX_DERIVATIVE_SIZE = 5000
 #: Longest integer literal [digits] (larger ones overflow every float evaluation anyway).
@@ -243,8 +243,9 @@ def _tree_size(tree: ast.AST) -> tuple[int, int]:
     return nodes, depth
 
 
-def _dag_size(exprs: tuple[sympy.Expr, ...], limit: int) -> int:
-    """Number of distinct sub-expressions of ``exprs`` (stops counting above ``limit``)."""
+def _nodes(exprs: tuple[sympy.Basic, ...], limit: int) -> set[sympy.Basic]:
+    """The distinct sub-expressions of ``exprs`` (a walk of the shared DAG, not of the
+    expanded tree; stops once more than ``limit`` are found)."""
     seen: set[sympy.Basic] = set()
     stack: list[sympy.Basic] = list(exprs)
     while stack and len(seen) <= limit:
@@ -253,23 +254,25 @@ def _dag_size(exprs: tuple[sympy.Expr, ...], limit: int) -> int:
             continue
         seen.add(node)
         stack.extend(node.args)
-    return len(seen)
+    return seen
 
 
 def _check_expr(expr: sympy.Expr, converter: _Converter) -> None:
-    for func in expr.atoms(sympy.Function):
-        if not isinstance(func, _SMOOTH_CLASSES):
-            name = type(func).__name__
+    """Refuse non-smooth functions, non-finite or complex constants and foreign symbols."""
+    nodes = _nodes((expr,), MAX_DERIVATIVE_SIZE)
+    for node in nodes:
+        if isinstance(node, sympy.Function) and not isinstance(node, _SMOOTH_CLASSES):
             raise converter.fail(
                 f'not smooth: sympy rewrites it as {shorten(str(expr), 60)}, which contains '
-                f'{name} (not twice differentiable everywhere; the law needs v^d, omega^d from '
-                'two continuous derivatives)'
+                f'{type(node).__name__} (not twice differentiable everywhere; the law needs '
+                'v^d, omega^d from two continuous derivatives)'
             )
     bad = (sympy.zoo, sympy.oo, -sympy.oo, sympy.nan, sympy.I)
-    if any(expr.has(b) for b in bad):
+    if any(b in nodes for b in bad):
         raise converter.fail(f'expression is not finite and real (sympy: {shorten(str(expr))})')
-    if not expr.free_symbols <= {_T}:
-        raise converter.fail(f'unexpected symbols {sorted(map(str, expr.free_symbols))}')
+    symbols = {node for node in nodes if isinstance(node, sympy.Symbol)}
+    if not symbols <= {_T}:
+        raise converter.fail(f'unexpected symbols {sorted(map(str, symbols))}')
 
 
 class _Compiled:
@@ -361,7 +364,7 @@ def _compile(source: str, where: str) -> _Compiled:
         _check_expr(expr, converter)
         first = sympy.diff(expr, _T)
         second = sympy.diff(first, _T)
-        if _dag_size((expr, first, second), MAX_DERIVATIVE_SIZE) > MAX_DERIVATIVE_SIZE:
+        if len(_nodes((expr, first, second), MAX_DERIVATIVE_SIZE)) > MAX_DERIVATIVE_SIZE:
             raise converter.fail(
                 f'too complex: the expression and its two derivatives have more than '
                 f'{MAX_DERIVATIVE_SIZE} distinct sub-expressions'
@@ -373,6 +376,17 @@ def _compile(source: str, where: str) -> _Compiled:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[source] = compiled
     return compiled
+
+
+def _real_array(value: object) -> NDArray[Any]:
+    """A float (or complex) array from what a lambdified numpy function returns (huge exact
+    integers from sympy give object arrays; they are converted or raise OverflowError)."""
+    array = np.asarray(value)
+    if array.dtype == object:
+        array = np.array([complex(v) for v in array.ravel()]).reshape(array.shape)
+        if not np.any(array.imag):
+            array = array.real
+    return array
 
 
 class TimeFunction:
@@ -482,9 +496,9 @@ class TimeFunction:
         with np.errstate(all='ignore'):
             try:
                 raw = self._compiled.vector()(ts)
+                rows = [np.broadcast_to(_real_array(r), ts.shape) for r in raw]
             except _EVAL_ERRORS as exc:
                 raise self._fail(float(ts[0]) if ts.size else 0.0, f'{exc}') from exc
-            rows = [np.broadcast_to(np.asarray(r), ts.shape) for r in raw]
         for k, row in enumerate(rows):
             bad = ~np.isfinite(row) | (np.imag(row) != 0 if np.iscomplexobj(row) else False)
             if np.any(bad):

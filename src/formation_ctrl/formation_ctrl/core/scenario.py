@@ -44,6 +44,7 @@ import hashlib
 import hmac
 import math
 import os
+import re
 import stat
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -126,6 +127,9 @@ MAX_TURN_PER_STEP = math.pi / 4
 HEADING_STEP = 0.05
 #: Around the worst of those configurations the spacing is HEADING_STEP / REFINE.
 REFINE = 10
+#: Budget of the period bound: at most about MAX_SPECTRUM_WORK / (3N)^3 spectra (at least 64)
+#: per pass (about 2 s); a scenario whose headings need more gets a coarser spacing.
+MAX_SPECTRUM_WORK = 3e9
 
 #: Largest scenario file [bytes] (a 100-robot file is about 25 kB).
 MAX_FILE_BYTES = 2 * 1024 * 1024
@@ -211,11 +215,13 @@ class Perturbation:
 @dataclass(frozen=True)
 class PeriodAnalysis:
     """The sampled-data bound: fastest mode ``rho`` [1/s], ``limit`` = max stable period [s],
-    and the number of heading configurations at which the spectrum was evaluated."""
+    the number of heading configurations at which the spectrum was evaluated and their
+    spacing ``step`` [rad] (HEADING_STEP unless the budget MAX_SPECTRUM_WORK forced more)."""
 
     rho: float
     limit: float
     checkpoints: int
+    step: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,9 +252,7 @@ class Scenario:
     warnings: tuple[str, ...] = ()
     digest: str = ''
     trusted: bool = False
-    _cache: dict[str, Any] = field(
-        default_factory=dict, init=False, repr=False, compare=False
-    )
+    _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def robot_ids(self) -> tuple[int, ...]:
@@ -478,8 +482,7 @@ def _check_yaml_shape(text: str, source: str) -> None:
                 open_nodes[-1][3] = max(open_nodes[-1][3], deepest)
             if deepest > MAX_YAML_DEPTH:
                 raise ScenarioError(
-                    f'{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels '
-                    '(aliases expanded)'
+                    f'{source}: YAML nested deeper than {MAX_YAML_DEPTH} levels (aliases expanded)'
                 )
             if nodes > MAX_YAML_NODES:
                 raise ScenarioError(
@@ -515,9 +518,7 @@ def load_scenario(
     text = read_scenario_text(path)
     data = _load_yaml(text, source)
     digest = scenario_digest(text)
-    trusted = trusted_digest is not None and hmac.compare_digest(
-        str(trusted_digest), digest
-    )
+    trusted = trusted_digest is not None and hmac.compare_digest(str(trusted_digest), digest)
     return parse_scenario(
         data, source, text=text, check_period=check_period, trusted=trusted, digest=digest
     )
@@ -526,8 +527,15 @@ def load_scenario(
 # --- parsing -----------------------------------------------------------------------------------
 
 
+_PLAIN_KEY = re.compile(r'[A-Za-z_][A-Za-z0-9_-]{0,39}')
+
+
 def _key_text(key: object) -> str:
-    return key if isinstance(key, str) and len(key) <= 40 else shorten(key, 40)
+    """A key as it appears in a key path: plain names as they are, anything else quoted."""
+    if isinstance(key, str) and _PLAIN_KEY.fullmatch(key):
+        return key
+    text = str(key) if not isinstance(key, str) else key
+    return repr(text if len(text) <= 30 else text[:27] + '...')
 
 
 def _join(path: str, key: str) -> str:
@@ -542,7 +550,7 @@ class _Checker:
 
     def fail(self, path: str, why: str, value: object = None, show: bool = True) -> ScenarioError:
         got = f' (got {shorten(value)})' if show else ''
-        return ScenarioError(f'{self.source}: {path}: {why}{got}')
+        return ScenarioError(f'{self.source}: {path or "(top level)"}: {why}{got}')
 
     def mapping(self, value: object, path: str, allowed: Sequence[str]) -> Mapping[Any, Any]:
         if not isinstance(value, Mapping):
@@ -722,7 +730,9 @@ def _parse_robots(ck: _Checker, value: object) -> list[RobotSpec]:
         entry = ck.mapping(item, path, ('id', 'initial_pose', 'gains', 'offset'))
         rid = ck.integer(ck.require(entry, 'id', path), f'{path}.id')
         if not 1 <= rid <= MAX_ROBOT_ID:
-            raise ck.fail(f'{path}.id', f'robot ids must be integers >= 1 (and <= {MAX_ROBOT_ID})', rid)
+            raise ck.fail(
+                f'{path}.id', f'robot ids must be integers >= 1 (and <= {MAX_ROBOT_ID})', rid
+            )
         if rid in seen:
             raise ck.fail(f'{path}.id', f'duplicate robot id (also robots[{seen[rid]}].id)', rid)
         seen[rid] = k
@@ -815,7 +825,11 @@ def _parse_perturbations(
             raise ck.fail(f'{path}.robot', 'unknown robot id', robot)
         dx, dy, dtheta = (
             ck.number(entry.get(key, 0.0), f'{path}.{key}', limit)
-            for key, limit in (('dx', MAX_COORDINATE), ('dy', MAX_COORDINATE), ('dtheta', MAX_ANGLE))
+            for key, limit in (
+                ('dx', MAX_COORDINATE),
+                ('dy', MAX_COORDINATE),
+                ('dtheta', MAX_ANGLE),
+            )
         )
         out.append(Perturbation(time, robot, dx, dy, dtheta))
     return sorted(out, key=lambda p: p.time)
@@ -956,7 +970,11 @@ def _check_range(
 ) -> None:
     """Values ``samples (3, L)`` and derivatives within the limits (names the first breach)."""
     for row, (what, bound) in enumerate(
-        (('value', limit), ('first derivative', MAX_DERIVATIVE), ('second derivative', MAX_DERIVATIVE))
+        (
+            ('value', limit),
+            ('first derivative', MAX_DERIVATIVE),
+            ('second derivative', MAX_DERIVATIVE),
+        )
     ):
         over = np.abs(samples[row]) > bound
         if np.any(over):
@@ -1103,47 +1121,51 @@ def _heading_distance(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray
 def _checkpoints(
     scenario: Scenario,
     step: float,
+    limit: int,
     near: NDArray[np.float64] | None = None,
-) -> NDArray[np.float64]:
+) -> NDArray[np.float64] | None:
     """Heading configurations ``(M, N)`` that cover, within ``step`` [rad], the configuration of
-    every control step (only of those within HEADING_STEP of ``near``, if given)."""
+    every control step (only of those within 2 ``step`` of ``near``, if given); None if more
+    than ``limit`` would be needed."""
     known = scenario._cache.get('tracks', {})
     missing = [k for k, r in enumerate(scenario.robots) if r.id not in known]
     if missing:
         _sample_robots(scenario, missing)
     tracks = [scenario.heading_track(i) for i in scenario.robot_ids]
     relative = _isotropic(scenario)
-    chosen: list[NDArray[np.float64]] = []
+    chosen = np.empty((min(limit, 64), len(tracks)))
+    count = 0
     current: NDArray[np.float64] | None = None
     for first, last in _chunks(scenario.step_count):
         block = np.stack([t.headings[first : last + 1] for t in tracks], axis=1)
         if relative:
             block = block - block[:, :1]
         if near is not None:
-            block = block[_heading_distance(block, near) <= HEADING_STEP]
+            block = block[_heading_distance(block, near) <= 2.0 * step * REFINE]
         row = 0
         while row < block.shape[0]:
-            if current is None:
-                current = block[row].copy()
-                chosen.append(current)
-                row += 1
-                continue
-            window = block[row : row + 512]
-            far = np.flatnonzero(_heading_distance(window, current) >= step)
-            if far.size == 0:
-                row += window.shape[0]
-                continue
-            row += int(far[0])
-            config = block[row]
-            distances = _heading_distance(np.asarray(chosen), config)
-            best = int(np.argmin(distances))
-            if distances[best] < step:
-                current = chosen[best]
-            else:
-                current = config.copy()
-                chosen.append(current)
+            if current is not None:
+                window = block[row : row + 512]
+                far = np.flatnonzero(_heading_distance(window, current) >= step)
+                if far.size == 0:
+                    row += window.shape[0]
+                    continue
+                row += int(far[0])
+                distances = _heading_distance(chosen[:count], block[row])
+                best = int(np.argmin(distances))
+                if distances[best] < step:
+                    current = chosen[best]
+                    row += 1
+                    continue
+            if count == limit:
+                return None
+            if count == chosen.shape[0]:
+                chosen = np.concatenate([chosen, np.empty_like(chosen)])
+            chosen[count] = block[row]
+            current = chosen[count]
+            count += 1
             row += 1
-    return np.asarray(chosen).reshape(-1, len(tracks))
+    return chosen[:count].copy()
 
 
 def _spectrum_bounds(
@@ -1187,34 +1209,49 @@ def period_analysis(scenario: Scenario) -> PeriodAnalysis:
     T < 2 |Re lambda| / |lambda|^2 (= 2 / |lambda| for a real mode); zero modes are neutral for
     any T and ignored (:data:`ZERO_MODE_TOLERANCE`).
 
-    Where it is evaluated: the Jacobian depends on time only through the desired headings, and
-    on each heading only modulo pi (turning one robot's heading by pi is a similarity, the signs
-    of its heading-error row and column); with isotropic gains (c_xe = c_ye, c_x = c_y) also
-    only on the headings relative to one robot. The spectrum is evaluated at heading
-    configurations chosen so that the configuration of *every* control step lies within
-    :data:`HEADING_STEP` (max over robots, modulo pi) of an evaluated one. The bound varies
-    slowly with the headings: the fast, along-heading modes are the eigenvalues of
-    A = U^T L U (U the unit heading vectors, L the gain Laplacian), and changing every heading
-    by at most d changes an eigenvalue a by at most 2 d sqrt(a ||L||) (first order), i.e. the
-    bound 2/a by a relative 2 d at its worst; at the worst configuration of the run, where that
-    first-order change vanishes, the miss is of order d^2. With d = HEADING_STEP / 2 the miss
-    is at most 5% at a crossing of two modes and about 0.1% at a smooth worst case (the paper
-    cases: identical to 4 digits to evaluating every control step, tests/unit/test_scenario.py).
+    Where it is evaluated (instead of at each of the K control steps, which for 100 robots
+    would be K eigenvalue problems of size 300): the Jacobian depends on time only through the
+    desired headings, and on each heading only modulo pi (turning one robot's heading by pi is
+    a similarity: the signs of its heading-error row and column); with isotropic gains
+    (c_xe = c_ye, c_x = c_y) only on the headings relative to one robot. The spectrum is
+    evaluated at heading configurations chosen so that the configuration of *every* control
+    step lies within :data:`HEADING_STEP` (max over robots, modulo pi) of an evaluated one, then
+    again with the spacing HEADING_STEP / :data:`REFINE` around the worst of them. Why that is
+    enough: the bound varies slowly with the headings. The fast, along-heading modes are the
+    eigenvalues a of A = U^T L U (U the unit heading vectors, L the gain Laplacian); moving
+    every heading by at most d moves a by at most 2 d sqrt(a ||L||) to first order, i.e. the
+    bound 2/a by a relative 2 d at most; A is a trigonometric polynomial of degree 2 in the
+    headings, so at a smooth worst case (where the first-order change vanishes) the miss is at
+    most about 4 d^2. Hence the computed bound exceeds the true one by at most about 1e-4 at a
+    smooth worst case (d = HEADING_STEP / REFINE), and by at most 2 HEADING_STEP = 10% if the
+    worst case were a narrow crossing of two modes away from every evaluated configuration.
+    Measured on the paper cases: equal to evaluating every control step within 1e-4
+    (tests/unit/test_scenario.py). The work is capped at about :data:`MAX_SPECTRUM_WORK` /
+    (3N)^3 spectra per pass; a scenario whose headings visit more distinct configurations gets
+    a coarser spacing (reported as :attr:`PeriodAnalysis.step`).
     """
     cached = scenario._cache.get('period')
     if isinstance(cached, PeriodAnalysis):
         return cached
-    configs = _checkpoints(scenario, HEADING_STEP)
-    rho, limit = _spectrum_bounds(scenario, configs)
+    limit = max(64, int(MAX_SPECTRUM_WORK / (3 * len(scenario.robots)) ** 3))
+    step = HEADING_STEP
+    configs = _checkpoints(scenario, step, limit)
+    while configs is None:  # too many distinct configurations: coarser, within the budget
+        step *= 2.0
+        configs = _checkpoints(scenario, step, limit)
+    rho, bound = _spectrum_bounds(scenario, configs)
     count = configs.shape[0]
-    worst = int(np.argmin(limit))
-    if math.isfinite(limit[worst]):
-        finer = _checkpoints(scenario, HEADING_STEP / REFINE, near=configs[worst])
-        fine_rho, fine_limit = _spectrum_bounds(scenario, finer)
-        rho = np.append(rho, fine_rho)
-        limit = np.append(limit, fine_limit)
-        count += finer.shape[0]
-    result = PeriodAnalysis(float(np.max(rho)), float(np.min(limit)), count)
+    worst = int(np.argmin(bound))
+    fine = step / REFINE
+    finer = _checkpoints(scenario, fine, limit, near=configs[worst])
+    while finer is None:
+        fine *= 2.0
+        finer = _checkpoints(scenario, fine, limit, near=configs[worst])
+    fine_rho, fine_bound = _spectrum_bounds(scenario, finer)
+    rho = np.append(rho, fine_rho)
+    bound = np.append(bound, fine_bound)
+    count += finer.shape[0]
+    result = PeriodAnalysis(float(np.max(rho)), float(np.min(bound)), count, step)
     if not (math.isfinite(result.rho) and result.limit > 0.0):
         raise ScenarioError(
             f'{scenario.source}: gains: the period bound is not a positive number '
