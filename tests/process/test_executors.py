@@ -369,6 +369,14 @@ def test_the_lean_executor_keeps_its_wait_set_until_the_entities_change(rig: Rig
     assert rig.executor._ws is not wait_set and rig.executor._ws is not None
 
 
+@pytest.mark.parametrize('rig', ['lean'], indirect=True)
+def test_the_lean_executor_refuses_to_spin_from_its_own_callback(rig: Rig) -> None:
+    node = rig.node('nested')
+    node.create_timer(0.01, lambda: rig.executor.spin_once(timeout_sec=0.0), clock=STEADY)
+    with pytest.raises(RuntimeError, match='from one of its own callbacks'):
+        rig.spin_until(lambda: False, 'the refusal')
+
+
 # --- other processes: services, signals, exit codes, a flooded subscription -------------------
 
 

@@ -43,7 +43,9 @@ groups):
   mutually exclusive group run meanwhile (rclpy would hold them back);
 * shutdown: :meth:`shutdown` (from a callback too) and context shutdown end the current round
   and make the spin methods return (without raising ExternalShutdownException); spin from one
-  thread at a time (wake, entity creation and destruction from other threads are safe).
+  thread at a time (wake, entity creation and destruction from other threads are safe); a
+  spin method called from one of the executor's own callbacks raises RuntimeError (rclpy
+  allows nested spinning; nothing in the stack needs it).
 
 An exception raised by a callback propagates out of the spin method, as in rclpy; entities of
 the round not served yet stay ready for the next wait (a user guard condition's trigger is
@@ -123,6 +125,7 @@ class LeanExecutor(Executor):
         # Held by the spinning thread for a whole round; wake() from elsewhere lets go of the
         # handles at once only when it can take it (nobody is spinning).
         self._round_lock = threading.Lock()
+        self._spinner: int | None = None  # the thread in a round (nested spinning is refused)
         self._hooked: Future | None = None
 
     # --- entity changes -------------------------------------------------------------------
@@ -160,7 +163,8 @@ class LeanExecutor(Executor):
         return done
 
     def __del__(self) -> None:
-        self._release()
+        if hasattr(self, '_held'):
+            self._release()
         super().__del__()
 
     def _release(self) -> None:
@@ -228,7 +232,8 @@ class LeanExecutor(Executor):
         assert self._guard is not None and self._sigint_gc is not None
         own_guards = (self._guard.handle, self._sigint_gc.handle)
         ctx = self._context.handle
-        if not hold(ctx):
+        if ctx is None or not hold(ctx):  # the context is gone: nothing to wait on
+            self._dirty = True
             return
         self._ctx = ctx
         self._ws = ws = _rclpy.WaitSet(
@@ -326,7 +331,11 @@ class LeanExecutor(Executor):
 
     def _round(self, timeout_ns: int) -> None:
         """Run ready tasks, wait up to ``timeout_ns`` [ns] (-1: forever), serve what is ready."""
+        me = threading.get_ident()
+        if self._spinner == me:
+            raise RuntimeError('LeanExecutor: spin called from one of its own callbacks')
         with self._round_lock:
+            self._spinner = me
             try:
                 if self._tasks:
                     self._run_tasks()
@@ -350,6 +359,7 @@ class LeanExecutor(Executor):
                     return
                 self._dispatch(ws)
             finally:
+                self._spinner = None
                 if self._is_shutdown:
                     self._release()
 

@@ -62,7 +62,7 @@ EXIT_BAD_INPUT = 2
 EXIT_PARTICIPANT_MISSING = 3
 
 #: The executor a process uses unless FORMATION_EXECUTOR says otherwise.
-DEFAULT_EXECUTOR = 'single'
+DEFAULT_EXECUTOR = 'lean'
 
 #: Longest wait of one spin slice [s]; a signal is acted on within about this time.
 SIGNAL_POLL = 0.1
@@ -134,8 +134,11 @@ def _lean(context: Context | None) -> Executor:
 
 
 #: The executors a process can run on: ``lean`` (ours: one persistent wait set, messages taken
-#: and dispatched directly), ``single`` (rclpy's SingleThreadedExecutor), ``events`` (rclpy's
-#: experimental EventsExecutor).
+#: and dispatched directly, see :mod:`.executors`), ``single`` (rclpy's SingleThreadedExecutor),
+#: ``events`` (rclpy 7.1.6's EventsExecutor, experimental: it works here only because the
+#: runner always spins with a timeout; without one no timer fires and the process spins at full
+#: CPU; it refuses guard conditions, fails on message+info callbacks and coroutine callbacks;
+#: tests/process/test_executors.py).
 EXECUTORS: dict[str, Callable[[Context | None], Executor]] = {
     'lean': _lean,
     'single': _single,
