@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import sys
 import tempfile
@@ -131,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
         for n in args.robots:
             rows.append(measure(n, args.duration, args.rate, args.repeat, Path(tmp)))
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-    print(f'imports (numpy, sympy, yaml, formation_ctrl.core): {IMPORT_SECONDS:.2f} s\n')
+    load = ', '.join(f'{x:.1f}' for x in os.getloadavg())
+    print(f'imports (numpy, sympy, yaml, formation_ctrl.core): {IMPORT_SECONDS:.2f} s')
+    print(f'load average after the runs (1, 5, 15 min): {load} on {os.cpu_count()} cores\n')
     print(
         '| robots | steps | file | full validation | trusted load | trusted + 1 track '
         '| spectra | max stable period |'
@@ -145,7 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.json is not None:
         args.json.write_text(
-            json.dumps({'imports_s': IMPORT_SECONDS, 'runs': rows}, indent=2) + '\n',
+            json.dumps(
+                {'imports_s': IMPORT_SECONDS, 'load_average': os.getloadavg(), 'runs': rows},
+                indent=2,
+            )
+            + '\n',
             encoding='utf-8',
         )
     return 0

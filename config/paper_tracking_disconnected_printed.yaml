@@ -7,7 +7,10 @@
 # rotates relative to its path at 0.26 rad/s and at t = 0 every robot's desired velocity points
 # backwards in the centre's frame. The desired heading is the angle of the desired velocity
 # continued along time (docs/paper.md), so this case is as valid as the counter-clockwise
-# variant of paper_tracking_connected.yaml. Typo fixed as in /work/shared/paper/NOTES.md:
+# variant of paper_tracking_disconnected.yaml. At t = 0 the desired heading is taken on the branch
+# nearest th_vc(0) (as for every scenario), so robot 1 starts with th_e = -5.04 rad unwrapped
+# (robots 2 and 3: +0.85, +1.05 rad); heading_error: wrapped would turn it the short way.
+# Typo fixed as in /work/shared/paper/NOTES.md:
 # l_2^d = (0.3, -0.3/sqrt(3)) (equilateral triangle of side 0.6 m, centroid at the origin).
 format_version: 1           # [-] scenario file format
 name: paper_tracking_disconnected_printed

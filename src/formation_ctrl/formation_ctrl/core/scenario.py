@@ -40,13 +40,15 @@ built on first use, for the robots that use them.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import hashlib
 import hmac
 import math
 import os
 import re
 import stat
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 from pathlib import Path
@@ -1168,6 +1170,49 @@ def _checkpoints(
     return chosen[:count].copy()
 
 
+def _blas_thread_setter() -> Callable[[int], int] | None:
+    """OpenBLAS's ``openblas_set_num_threads_local`` (per calling thread, returns the previous
+    count) from the library numpy loaded, or None where there is none (not Linux, another
+    BLAS, an older OpenBLAS)."""
+    if 'blas_setter' in _BLAS:
+        return _BLAS['blas_setter']
+    setter: Callable[[int], int] | None = None
+    try:
+        with open('/proc/self/maps', encoding='utf-8') as maps:
+            paths = {line.split()[-1] for line in maps if 'openblas' in line and '.so' in line}
+        for path in sorted(paths):
+            function = getattr(ctypes.CDLL(path), 'openblas_set_num_threads_local', None)
+            if function is not None:
+                function.argtypes = [ctypes.c_int]
+                function.restype = ctypes.c_int
+                setter = function
+                break
+    except OSError:
+        setter = None
+    _BLAS['blas_setter'] = setter
+    return setter
+
+
+_BLAS: dict[str, Callable[[int], int] | None] = {}
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """Run the block with one OpenBLAS thread in this thread (if the library allows it).
+
+    The spectra of the period bound are many small dense eigenvalue problems; OpenBLAS's
+    threads gain nothing there and, on a busy machine, make them up to ten times slower
+    (100 robots: 2-26 s with two threads, 2.4-2.9 s with one, benchmarks/validation_bench.py).
+    """
+    setter = _blas_thread_setter()
+    previous = setter(1) if setter is not None else 0
+    try:
+        yield
+    finally:
+        if setter is not None and previous > 0:
+            setter(previous)
+
+
 def _spectrum_bounds(
     scenario: Scenario, configs: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -1177,6 +1222,20 @@ def _spectrum_bounds(
     rho = np.zeros(configs.shape[0])
     limit = np.full(configs.shape[0], math.inf)
     batch = max(1, 2_000_000 // (9 * len(scenario.robots) ** 2))
+    with _one_blas_thread():
+        _spectra_into(scenario, configs, worst, batch, rho, limit)
+    return rho, limit
+
+
+def _spectra_into(
+    scenario: Scenario,
+    configs: NDArray[np.float64],
+    worst: NDArray[np.float64],
+    batch: int,
+    rho: NDArray[np.float64],
+    limit: NDArray[np.float64],
+) -> None:
+    """Fill ``rho`` and ``limit`` (M,) with the bounds at ``configs`` (M, N), batch by batch."""
     for start in range(0, configs.shape[0], batch):
         headings = configs[start : start + batch]
         jac = error_jacobian(
@@ -1196,7 +1255,6 @@ def _spectrum_bounds(
             )
         for m, values in enumerate(np.asarray(eigenvalues, dtype=np.complex128)):
             rho[start + m], limit[start + m] = _bounds(values)
-    return rho, limit
 
 
 def period_analysis(scenario: Scenario) -> PeriodAnalysis:
