@@ -54,14 +54,15 @@ def spawn(
 
     ``env`` is the base environment (default the launcher's), ``process.env`` is applied on
     top. ``stdout`` (also receives stderr): a file, ``subprocess.PIPE``, or None for the
-    process's log file (``process.log``; inherited if it has none). With ``die_with_parent``
-    (single-threaded callers only: the launcher) the child receives SIGTERM if this process
-    dies, so even a killed launcher leaves no node behind.
+    process's log file (``process.log``, its directory made if needed; inherited if none).
+    With ``die_with_parent`` (single-threaded callers only: the launcher) the child receives
+    SIGTERM if this process dies, so even a killed launcher leaves no node behind.
     """
     full_env = dict(os.environ if env is None else env)
     full_env.update(process.env)
     log: IO[bytes] | None = None
     if stdout is None and process.log is not None:
+        process.log.parent.mkdir(parents=True, exist_ok=True)
         log = open(process.log, 'wb')  # noqa: SIM115 (closed below, the child keeps its copy)
         stdout = log
     try:

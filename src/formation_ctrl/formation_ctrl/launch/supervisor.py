@@ -230,7 +230,9 @@ class Supervisor:
                 return
             copy: IO[bytes] | None = None
             if spec.terminal:
-                copy = open(spec.log, 'wb') if spec.log else None  # noqa: SIM115 (closed in stop)
+                if spec.log is not None:
+                    spec.log.parent.mkdir(parents=True, exist_ok=True)
+                    copy = open(spec.log, 'wb')  # noqa: SIM115 (closed in stop)
             try:
                 proc = spawn(
                     spec,
