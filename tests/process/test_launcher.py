@@ -160,3 +160,16 @@ def test_a_node_started_by_hand_gets_exactly_the_arguments_of_run_sh(stack, tmp_
             time.sleep(0.01)
         # The console script runs under the interpreter its first line names.
         assert tuple(cmdline(proc.pid)[1:]) == expected[name], name
+
+
+def test_a_killed_launcher_leaves_no_node_behind(stack, probe, tmp_path):
+    proc = launch(
+        stack, 'paper_tracking_connected', '--lockstep', '--rate', '1', '--no-record',
+        '--logs', str(tmp_path / 'logs'),
+    )  # fmt: skip
+    wait_for_run(probe)
+    os.kill(proc.pid, signal.SIGKILL)  # run.sh execs the launcher: this is the launcher
+    proc.communicate(timeout=30)
+    probe.wait_for(
+        lambda: not on_domain(stack.domain_id), 30, 'every node to exit with its launcher'
+    )
