@@ -284,8 +284,11 @@ def run_sim(graph: dict[int, list[int]], steps: int, warmup: int) -> int:
         code = run([make], prog='bare_chain sim', args=sys.argv[:1])
     finally:
         _stop(children)
-    if code == EXIT_OK:
+    if code == EXIT_OK and nodes[0].cpu_end:
         print(json.dumps(nodes[0].result()), flush=True)
+    elif code == EXIT_OK:  # a signal stopped the run
+        print('bare_chain sim: stopped before the last step', file=sys.stderr)
+        code = EXIT_FAILED
     return code
 
 
@@ -358,10 +361,13 @@ def main() -> None:
     chain = ['--steps', str(args.steps), '--warmup', str(args.warmup)]
     chain += ['--scenario', args.scenario] if args.scenario else ['--robots', str(args.robots)]
     rows = []
-    for _ in range(args.rounds):
-        for kind in kinds:
-            rows.append(run_round(kind, chain))
-            print(json.dumps(rows[-1]), flush=True)
+    try:
+        for _ in range(args.rounds):
+            for kind in kinds:
+                rows.append(run_round(kind, chain))
+                print(json.dumps(rows[-1]), flush=True)
+    except KeyboardInterrupt:
+        sys.exit('bare_chain: interrupted')
     if args.markdown:
         print(markdown(rows))
 

@@ -10,7 +10,10 @@ here measures speed.
 from __future__ import annotations
 
 import contextlib
+import json
 import signal
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -34,7 +37,7 @@ from std_srvs.srv import SetBool, Trigger
 from formation_ctrl.ros.executors import LeanExecutor
 from formation_ctrl.ros.runner import EXECUTORS, make_executor
 
-from .conftest import PEERS, Probe, Stack
+from .conftest import PEERS, ROOT, Probe, Stack
 
 KINDS = list(EXECUTORS)
 #: Longest wait for anything that should happen [s] (a busy machine is slow, never this slow).
@@ -436,3 +439,17 @@ def test_an_unknown_executor_is_bad_input(stack: Stack) -> None:
     start_server(stack, 'turbo')
     assert stack.wait('server', timeout=LIMIT) == 2
     assert 'FORMATION_EXECUTOR' in stack.log('server')
+
+
+def test_the_bare_chain_floor_runs_on_every_executor(stack: Stack) -> None:
+    """benchmarks/bare_chain.py, tiny: one JSON line per executor, and a Markdown table."""
+    out = subprocess.run(
+        [sys.executable, str(ROOT / 'benchmarks' / 'bare_chain.py'), '--robots', '2',
+         '--steps', '20', '--warmup', '5', '--executor', 'all', '--markdown'],
+        env=stack.env, capture_output=True, text=True, timeout=300, check=True,
+    ).stdout.splitlines()  # fmt: skip
+    rows = [json.loads(line) for line in out if line.startswith('{')]
+    assert [r['executor'] for r in rows] == KINDS
+    assert all(r['steps'] == 20 and r['steps_per_s'] > 0 for r in rows)
+    assert {*rows[0]['cpu_ms_per_step_by_process']} == {'sim', 'controller1', 'controller2'}
+    assert sum(line.startswith('| ') for line in out) == 1 + len(KINDS)
