@@ -26,10 +26,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.guard_condition import GuardCondition
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from rclpy.waitable import NumberOfEntities, Waitable
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
@@ -215,6 +217,45 @@ def test_an_incompatible_qos_event_reaches_its_callback(rig: Rig) -> None:
     )
     rig.spin_until(lambda: events, 'the incompatible-QoS event')
     assert events[0].total_count >= 1
+
+
+class TriggeredWaitable(Waitable):
+    """A minimal custom Waitable: one guard condition; execute() records the data taken."""
+
+    def __init__(self, node: Node) -> None:
+        super().__init__(node.default_callback_group)
+        self.guard = GuardCondition(None, None, context=node.context)
+        self.index: int | None = None
+        self.ready = False
+        self.executed: list[str] = []
+
+    def get_num_entities(self) -> NumberOfEntities:
+        return NumberOfEntities(num_gcs=1)
+
+    def add_to_wait_set(self, wait_set: Any) -> None:
+        self.index = wait_set.add_guard_condition(self.guard.handle)
+
+    def is_ready(self, wait_set: Any) -> bool:
+        self.ready = self.index is not None and wait_set.is_ready('guard_condition', self.index)
+        return self.ready
+
+    def take_data(self) -> str | None:
+        return 'taken' if self.ready else None
+
+    async def execute(self, taken_data: str | None) -> None:
+        if taken_data is not None:
+            self.executed.append(taken_data)
+
+
+@all_but_events('rclpy 7.1.6 EventsExecutor: a waitable with a guard condition is refused')
+def test_a_custom_waitable_is_served(rig: Rig) -> None:
+    node = rig.node('waitable')
+    waitable = TriggeredWaitable(node)
+    node.add_waitable(waitable)
+    rig.executor.spin_once(timeout_sec=0.05)  # the waitable is in the wait set now
+    waitable.guard.trigger()
+    rig.spin_until(lambda: waitable.executed, 'the waitable to execute')
+    assert waitable.executed == ['taken']
 
 
 @every_executor
