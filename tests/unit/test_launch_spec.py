@@ -9,12 +9,15 @@ from pathlib import Path
 import pytest
 
 from formation_ctrl.core.errors import ParameterError, ScenarioError
+from formation_ctrl.core.scenario import read_scenario_text, scenario_digest
 from formation_ctrl.launch.spec import ROLES, NodeParam, StackSpec, processes, ros_value
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / 'config' / 'paper_tracking_connected.yaml'
 INSTALL = Path('/ws/install')
 S = f'scenario:={SCENARIO}'
+#: The launcher validated the scenario once: every node gets the digest of its text.
+D = f'scenario_digest:={scenario_digest(read_scenario_text(SCENARIO))}'
 
 #: Where each role's parameters are declared.
 NODE_SOURCES = {
@@ -54,19 +57,20 @@ def test_every_process_gets_exactly_the_arguments_of_its_node(tmp_path):
     got = argv(spec(tmp_path, record=True, bag=bag, lockstep=True, duration=5, v_max=2))
     lib = '/ws/install/formation_ctrl/lib/formation_ctrl'
     assert got['recorder'] == (
-        f'{lib}/recorder', '--ros-args', '-p', S, '-p', f'output:={bag}',
+        f'{lib}/recorder', '--ros-args', '-p', S, '-p', D, '-p', f'output:={bag}',
         '-p', 'use_sim_time:=true',
     )  # fmt: skip
     assert got['virtual_center'] == (
-        f'{lib}/virtual_center', '--ros-args', '-p', S, '-p', 'use_sim_time:=true',
+        f'{lib}/virtual_center', '--ros-args', '-p', S, '-p', D, '-p', 'use_sim_time:=true',
     )  # fmt: skip
     assert got['controller2'] == (
-        f'{lib}/controller', '--ros-args', '-r', '__ns:=/robot2', '-p', S, '-p', 'robot_id:=2',
-        '-p', 'use_sim_time:=true', '-p', 'lockstep:=true', '-p', 'v_max:=2.0',
+        f'{lib}/controller', '--ros-args', '-r', '__ns:=/robot2', '-p', S, '-p', D,
+        '-p', 'robot_id:=2', '-p', 'use_sim_time:=true', '-p', 'lockstep:=true',
+        '-p', 'v_max:=2.0',
     )  # fmt: skip
     waits = '[/virtual_center,/robot1/controller,/robot2/controller,/robot3/controller,/recorder]'
     assert got['sim'] == (
-        '/ws/install/unicycle_sim/lib/unicycle_sim/unicycle_sim', '--ros-args', '-p', S,
+        '/ws/install/unicycle_sim/lib/unicycle_sim/unicycle_sim', '--ros-args', '-p', S, '-p', D,
         '-p', 'lockstep:=true', '-p', 'duration:=5.0', '-p', 'real_time_factor:=0.0',
         '-p', f'wait_for_nodes:={waits}',
     )  # fmt: skip
@@ -83,7 +87,7 @@ def test_every_process_gets_exactly_the_arguments_of_its_node(tmp_path):
 )
 def test_the_mode_and_pace_reach_the_simulator(tmp_path, options, expected):
     sim = argv(spec(tmp_path, **options))['sim']
-    assert list(sim[4 : 4 + len(expected)]) == expected
+    assert list(sim[6 : 6 + len(expected)]) == expected
 
 
 def test_the_simulator_waits_for_every_node_of_the_run_and_the_extra_ones_in_one_argument(

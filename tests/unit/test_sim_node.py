@@ -58,10 +58,13 @@ def make(context: Context, **overrides: object) -> UnicycleSimNode:
     )
 
 
-def test_the_table_keeps_every_historic_parameter_and_default_and_adds_summary() -> None:
+def test_the_table_keeps_every_historic_parameter_and_default_and_adds_summary_and_digest() -> (
+    None
+):
     table = {p.name: p.default for p in PARAMETERS}
     assert {n: table[n] for n in HISTORIC} == HISTORIC
-    assert set(table) - set(HISTORIC) == {'summary'} and table['summary'] == ''
+    assert set(table) - set(HISTORIC) == {'summary', 'scenario_digest'}
+    assert table['summary'] == '' and table['scenario_digest'] == ''
     assert [f.name for f in dataclasses.fields(SimParams)] == [p.name for p in PARAMETERS]
     assert [p.name for p in PARAMETERS if not p.read_only] == ['progress_period']
 

@@ -34,7 +34,14 @@ from std_msgs.msg import String
 from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.ros import interfaces as ifc
 from formation_ctrl.ros.convert import fill_odometry, time_msg
-from formation_ctrl.ros.params import Param, load_parameters, on_change
+from formation_ctrl.ros.params import (
+    DIGEST_HELP,
+    SCENARIO_HINT,
+    Param,
+    load_parameters,
+    on_change,
+    required,
+)
 from formation_ctrl.ros.qos import LATCHED_QOS, LATEST_QOS, profile
 from formation_ctrl.ros.runner import (
     EXIT_BAD_INPUT,
@@ -56,6 +63,7 @@ class SimParams:
     """The node's parameters (see :data:`PARAMETERS`)."""
 
     scenario: str
+    scenario_digest: str
     lockstep: bool
     rate: float
     real_time_factor: float
@@ -73,10 +81,6 @@ class SimParams:
     summary: str
 
 
-def _nonempty(value: str) -> str | None:
-    return None if value else 'is empty: give the scenario file (-p scenario:=FILE)'
-
-
 def _below_one(value: float) -> str | None:
     return None if value < 1.0 else 'must be below 1 (a fraction of a step)'
 
@@ -88,7 +92,8 @@ def _in_a_directory(value: str) -> str | None:
 DAY = 86400.0
 # fmt: off
 PARAMETERS = (
-    Param('scenario', '', 'scenario YAML file', check=_nonempty),
+    Param('scenario', '', 'scenario YAML file', check=required(SCENARIO_HINT)),
+    Param('scenario_digest', '', DIGEST_HELP),
     Param('lockstep', False, 'lockstep stepping'),
     Param('rate', 0.0, 'real-time tick rate [Hz]; 0 = control rate', 0.0, 1e6),
     Param('real_time_factor', 1.0,
@@ -124,7 +129,7 @@ class UnicycleSimNode(StackNode):
     def __init__(self, **kwargs: object) -> None:
         super().__init__(ifc.SIM_NODE, **kwargs)
         self.params = p = load_parameters(self, PARAMETERS, SimParams)
-        sc = load_scenario(p.scenario)
+        sc = load_scenario(p.scenario, trusted_digest=p.scenario_digest or None)
         tm = StepTiming.of(
             period_ns=sc.period_ns, control_rate=sc.control_rate, scenario_duration=sc.duration,
             lockstep=p.lockstep, rate=p.rate, real_time_factor=p.real_time_factor,

@@ -16,8 +16,10 @@ declares; tests/unit/test_launch_spec.py checks them against the nodes' sources)
 by the launcher itself: those an option sets (``duration``, ``real_time_factor``, ``v_max``,
 ``omega_max``, ``link_delay_steps``, ``link_loss``, ``summary``, ``output``, and the extra nodes
 of ``wait_for_nodes``) may be given as ``--param`` too and are then checked like the option;
-the rest (``scenario``, ``robot_id``, ``lockstep``, ``use_sim_time``) only the launcher sets, so
-that every node of a run agrees on them.
+the rest (``scenario``, ``scenario_digest``, ``robot_id``, ``lockstep``, ``use_sim_time``) only
+the launcher sets, so that every node of a run agrees on them. The launcher validates the
+scenario once; ``scenario_digest`` lets each node load it without repeating the expensive
+checks (:func:`formation_ctrl.core.scenario.load_scenario`).
 """
 
 from __future__ import annotations
@@ -76,17 +78,17 @@ ROLES: Mapping[str, Role] = {
     role.name: role
     for role in (
         Role('sim', 'the simulator', 'unicycle_sim', 'unicycle_sim', _names("""
-            scenario lockstep rate real_time_factor duration cmd_timeout deadline
+            scenario scenario_digest lockstep rate real_time_factor duration cmd_timeout deadline
             twist_commands contact_distance wait_for_stack wait_for_nodes startup_timeout
             step_timeout clock_period progress_period summary""")),
         Role('virtual_center', 'the virtual centre', 'formation_ctrl', 'virtual_center',
-             _names('scenario lead_time')),
+             _names('scenario scenario_digest lead_time')),
         Role('controller', 'the controllers', 'formation_ctrl', 'controller', _names("""
-            scenario robot_id lockstep stale_after v_max omega_max link_delay_steps link_loss
-            link_seed wait_for_neighbours status_period""")),
+            scenario scenario_digest robot_id lockstep stale_after v_max omega_max
+            link_delay_steps link_loss link_seed wait_for_neighbours status_period""")),
         Role('recorder', 'the recorder', 'formation_ctrl', 'recorder', _names("""
-            topics scenario all_topics exclude discovery_period output bags_root name log_time
-            flush_period compression chunk_size qos_depth report_period drain_quiet
+            topics scenario scenario_digest all_topics exclude discovery_period output bags_root
+            name log_time flush_period compression chunk_size qos_depth report_period drain_quiet
             drain_timeout""")),
     )
 }  # fmt: skip
@@ -107,6 +109,7 @@ _OPTION_PARAMETERS: Mapping[tuple[str, str], tuple[str, str]] = {
 #: Parameters only the launcher sets, and why.
 _FIXED_PARAMETERS: Mapping[str, str] = {
     'scenario': 'the SCENARIO argument sets it for every node',
+    'scenario_digest': 'the launcher validates the scenario once and passes its digest',
     'robot_id': 'the launcher starts one controller per robot of the scenario',
     'lockstep': 'every node of a run is in the same mode: use --lockstep',
     'use_sim_time': 'the launcher sets it (the nodes follow /clock, the simulator publishes it)',
@@ -358,7 +361,13 @@ def ros_value(value: bool | int | float | str | Sequence[str]) -> str:
 def processes(spec: StackSpec, install: Path | None = None) -> tuple[ProcessSpec, ...]:
     """The processes of ``spec`` in start order (the recorder first, the simulator last)."""
     lib = repository_root() / 'install' if install is None else install
-    scenario = ('-p', f'scenario:={spec.scenario_path}')
+    # Validated once, here: the digest lets every node skip the expensive checks.
+    scenario = (
+        '-p',
+        f'scenario:={spec.scenario_path}',
+        '-p',
+        f'scenario_digest:={spec.scenario.digest}',
+    )
     sim_time = ('-p', 'use_sim_time:=true')
     env = (('FORMATION_EXECUTOR', spec.executor),) if spec.executor else ()
 

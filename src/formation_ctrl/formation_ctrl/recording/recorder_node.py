@@ -55,7 +55,7 @@ from formation_ctrl.recording.types import MessageTypes
 from formation_ctrl.recording.writer import BagWriter
 from formation_ctrl.ros.convert import import_message_type
 from formation_ctrl.ros.interfaces import RECORDER_NODE, QosSpec, stack_topic_table, topic_of
-from formation_ctrl.ros.params import Param, load_parameters
+from formation_ctrl.ros.params import DIGEST_HELP, Param, load_parameters
 from formation_ctrl.ros.qos import LATCHED_QOS, profile, spec_of
 from formation_ctrl.ros.runner import EXIT_OK, StackNode, run
 
@@ -72,6 +72,7 @@ class RecorderParams:
 
     topics: tuple[str, ...]
     scenario: str
+    scenario_digest: str
     all_topics: bool
     exclude: tuple[str, ...]
     discovery_period: float
@@ -96,6 +97,7 @@ _DAY = 86400.0
 PARAMETERS = (
     Param('topics', [''], 'topics to record, by full name (empty strings are ignored)'),
     Param('scenario', '', 'scenario YAML: record every stack topic of its robots'),
+    Param('scenario_digest', '', DIGEST_HELP),
     Param('all_topics', False, 'also record every topic that appears in the graph'),
     Param('exclude', DEFAULT_EXCLUDE, 'topics all_topics never records'),
     Param('discovery_period', 0.5, 'how often to look for new topics [s]', low=1e-3, high=_DAY),
@@ -135,7 +137,7 @@ class _Subscribed:
         self.subscription: Any = None
 
 
-def scenario_summary(path: Path) -> tuple[str, list[int], str]:
+def scenario_summary(path: Path, digest: str = '') -> tuple[str, list[int], str]:
     """``(name, robot ids, YAML text)`` of a scenario file.
 
     The file is validated by formation_ctrl.core.scenario.load_scenario.
@@ -144,7 +146,7 @@ def scenario_summary(path: Path) -> tuple[str, list[int], str]:
         text = path.read_text()
     except OSError as exc:
         raise BagError(f'cannot read scenario file {path}: {exc}') from exc
-    scenario = load_scenario(path)
+    scenario = load_scenario(path, trusted_digest=digest or None)
     return scenario.name, list(scenario.robot_ids), text
 
 
@@ -174,7 +176,7 @@ class Recorder(StackNode):
         requested: dict[str, str] = {}
         name = p.name or 'recording'
         if scenario_path is not None:
-            scenario_name, robot_ids, text = scenario_summary(scenario_path)
+            scenario_name, robot_ids, text = scenario_summary(scenario_path, p.scenario_digest)
             name = p.name or scenario_name
             custom_data.update(
                 scenario_name=scenario_name,

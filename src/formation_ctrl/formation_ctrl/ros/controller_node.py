@@ -55,7 +55,7 @@ from .convert import (
     tracking_error_msg,
     twist_msg,
 )
-from .params import Param, load_parameters, on_change
+from .params import DIGEST_HELP, SCENARIO_HINT, Param, load_parameters, on_change, required
 from .qos import LATEST_QOS, profile
 from .runner import StackNode, main_for
 
@@ -65,6 +65,7 @@ class ControllerParams:
     """The node's parameters (see :data:`PARAMETERS`)."""
 
     scenario: str
+    scenario_digest: str
     robot_id: int
     lockstep: bool
     stale_after: float
@@ -77,10 +78,6 @@ class ControllerParams:
     status_period: float
 
 
-def _nonempty(value: str) -> str | None:
-    return None if value else 'is empty: give the scenario file (-p scenario:=FILE)'
-
-
 def _positive(value: float) -> str | None:
     return None if value > 0 else 'must be > 0'
 
@@ -90,7 +87,13 @@ def _below_one(value: float) -> str | None:
 
 
 PARAMETERS = (
-    Param('scenario', '', 'scenario YAML file', check=_nonempty),
+    Param(
+        'scenario',
+        '',
+        'scenario YAML file',
+        check=required(SCENARIO_HINT),
+    ),
+    Param('scenario_digest', '', DIGEST_HELP),
     Param('robot_id', 0, 'this robot, 1..n (the namespace must be robot{robot_id})', low=1),
     Param('lockstep', False, 'lockstep stepping'),
     Param(
@@ -160,7 +163,11 @@ class ControllerNode(StackNode):
         stack_ns = self._stack_namespace(p.robot_id)
         links = LinkImpairment(p.link_delay_steps, p.link_loss, p.link_seed)
         self.config = ControllerConfig.from_scenario(
-            load_scenario(p.scenario), p.robot_id, p.stale_after, _limits(p), links
+            load_scenario(p.scenario, trusted_digest=p.scenario_digest or None),
+            p.robot_id,
+            p.stale_after,
+            _limits(p),
+            links,
         )
         self.core = RobotController(self.config)
         self.neighbours = NeighbourBuffer(

@@ -35,7 +35,15 @@ from rclpy.parameter import Parameter
 
 from formation_ctrl.core.errors import ParameterError, shorten
 
-__all__ = ['Param', 'load_parameters', 'on_change', 'table_markdown']
+__all__ = [
+    'DIGEST_HELP',
+    'SCENARIO_HINT',
+    'Param',
+    'load_parameters',
+    'on_change',
+    'required',
+    'table_markdown',
+]
 
 #: Parameters rclpy or ROS tooling set on every node; never reported as unknown.
 _FRAMEWORK = ('use_sim_time', 'qos_overrides.', 'start_type_description_service')
@@ -46,6 +54,24 @@ T = TypeVar('T')
 
 class _Check(Protocol):
     def __call__(self, value: Any) -> str | None: ...
+
+
+#: What a node's empty ``scenario`` row asks for.
+SCENARIO_HINT = 'the scenario file (-p scenario:=FILE)'
+#: Description of every node's ``scenario_digest`` row.
+DIGEST_HELP = (
+    'scenario_digest of the scenario text the launcher validated in full; when it matches the '
+    "file, the node skips the expensive checks (core.scenario.load_scenario's trusted_digest)"
+)
+
+
+def required(hint: str) -> _Check:
+    """A ``check`` rule refusing an empty string: "is empty: give <hint>"."""
+
+    def check(value: Any) -> str | None:
+        return None if value else f'is empty: give {hint}'
+
+    return check
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from formation_msgs.msg import VirtualCenter
 
 from . import interfaces as ifc
 from .convert import reference_to_msg, stamp_ns
-from .params import Param, load_parameters
+from .params import DIGEST_HELP, SCENARIO_HINT, Param, load_parameters, required
 from .qos import CLOCK_QOS, profile
 from .runner import StackNode, main_for
 
@@ -30,15 +30,18 @@ class VirtualCenterParams:
     """The node's parameters (see :data:`PARAMETERS`)."""
 
     scenario: str
+    scenario_digest: str
     lead_time: float
 
 
-def _nonempty(value: str) -> str | None:
-    return None if value else 'is empty: give the scenario file (-p scenario:=FILE)'
-
-
 PARAMETERS = (
-    Param('scenario', '', 'scenario YAML file', check=_nonempty),
+    Param(
+        'scenario',
+        '',
+        'scenario YAML file',
+        check=required(SCENARIO_HINT),
+    ),
+    Param('scenario_digest', '', DIGEST_HELP),
     Param(
         'lead_time',
         0.1,
@@ -55,7 +58,9 @@ class VirtualCenterNode(StackNode):
     def __init__(self) -> None:
         super().__init__('virtual_center')
         self.params = load_parameters(self, PARAMETERS, VirtualCenterParams)
-        scenario = load_scenario(self.params.scenario)
+        scenario = load_scenario(
+            self.params.scenario, trusted_digest=self.params.scenario_digest or None
+        )
         self.lead = math.ceil(self.params.lead_time * 1e9 / scenario.period_ns)
         self.centre = scenario.virtual_centre
         self.period_ns = scenario.period_ns
