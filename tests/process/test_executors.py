@@ -219,6 +219,25 @@ def test_an_incompatible_qos_event_reaches_its_callback(rig: Rig) -> None:
     assert events[0].total_count >= 1
 
 
+@every_executor
+def test_an_event_wakes_an_executor_waiting_with_a_long_timeout(rig: Rig) -> None:
+    node = rig.node('idle_events')
+    events: list[Any] = []
+    callbacks = SubscriptionEventCallbacks(incompatible_qos=events.append)
+    node.create_subscription(
+        String, 'late_mismatch', lambda m: None, QOS, event_callbacks=callbacks
+    )
+    for _ in range(3):  # the wait set is built and the executor is idle
+        rig.executor.spin_once(timeout_sec=0.05)
+    node.create_publisher(
+        String, 'late_mismatch', QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    )
+    deadline = time.monotonic() + LIMIT
+    while not events and time.monotonic() < deadline:
+        rig.executor.spin_once(timeout_sec=LIMIT / 3)
+    assert events, 'the event did not end a long wait'
+
+
 class TriggeredWaitable(Waitable):
     """A minimal custom Waitable: one guard condition; execute() records the data taken."""
 

@@ -16,10 +16,13 @@ loop made complete:
   rclpy's ExitStack holds them during one wait), so an entity destroyed meanwhile, even from
   another thread, stays valid until the executor lets go of it at the next rebuild;
 * per wait: ``clear_entities``, add the handles, ``wait``, then serve **every** ready entity
-  in one round (timers, subscriptions, services, clients, user guard conditions, waitables
-  such as QoS event handlers), calling the callbacks directly, without Task, coroutine or
-  generator; then the executor's own tasks (:meth:`create_task`, and the done callbacks rclpy
-  schedules through the executor);
+  in one round (timers, subscriptions, services, clients, user guard conditions, waitables),
+  calling the callbacks directly, without Task, coroutine or generator; then the executor's
+  own tasks (:meth:`create_task`, and the done callbacks rclpy schedules through the
+  executor). The QoS event handlers (two per publisher and subscription by default, rarely
+  ready, and in rmw_fastrtps the dearest entities of a wait: about 1.5 us each per wait) are
+  in the wait at least every :data:`EVENT_PERIOD` instead of in every wait, so an event's
+  callback may run up to that much later;
 * :meth:`spin_until_future_complete` hooks a future's done callback once (not per call) and
   waits with rcl's own timeout (no Timer object per wait).
 
@@ -77,6 +80,9 @@ from rclpy.waitable import NumberOfEntities, Waitable
 __all__ = ['LeanExecutor']
 
 _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
+#: Longest time [s] between two waits that include the QoS event handlers (so the longest
+#: delay of an event callback behind a busy stream of other work).
+EVENT_PERIOD = 0.02
 #: The rcl event handle of an EventHandler (a private attribute of rclpy 7.1's EventHandler).
 _EVENT_HANDLE = '_EventHandler__event'
 
@@ -107,6 +113,8 @@ class LeanExecutor(Executor):
         self._ws: Any = None
         self._held: list[Any] = []
         self._adds: list[tuple[Any, Any]] = []
+        self._event_adds: list[tuple[Any, Any]] = []
+        self._events_due = 0.0  # monotonic time [s] of the next wait that includes the events
         self._subs: dict[int, tuple[Subscription, Any, Any, bool]] = {}
         self._timers: dict[int, tuple[Timer, Any]] = {}
         self._services: dict[int, tuple[Service, Any, Any, Any]] = {}
@@ -176,6 +184,7 @@ class LeanExecutor(Executor):
             self._ws.destroy_when_not_in_use()
             self._ws = None
         self._adds = []
+        self._event_adds = []
         self._subs = {}
         self._timers = {}
         self._services = {}
@@ -245,9 +254,9 @@ class LeanExecutor(Executor):
             count.num_events + len(self._events),
             ctx,
         )
-        # Events first, in list order: after clear_entities the i-th event added has index i.
+        # The events go in before the waitables' (the i-th event added has index i).
+        self._event_adds = [(ws.add_event, h) for _, h in self._events]
         self._adds = [
-            *((ws.add_event, h) for _, h in self._events),
             *((ws.add_subscription, e[1]) for e in self._subs.values()),
             *((ws.add_timer, e[1]) for e in self._timers.values()),
             *((ws.add_service, e[1]) for e in self._services.values()),
@@ -345,29 +354,58 @@ class LeanExecutor(Executor):
                     self._rebuild()
                     if self._ws is None:  # the context is gone
                         return
-                ws = self._ws
-                ws.clear_entities()
-                for add, handle in self._adds:
-                    add(handle)
-                for wt in self._waitables:
-                    wt.add_to_wait_set(ws)
-                ws.wait(timeout_ns)
-                if self._is_shutdown:
-                    return
-                if not self._ctx.ok():  # shut down, maybe by rclpy's signal handler
-                    self._dirty = True
-                    return
-                self._dispatch(ws)
+                end = time.monotonic() + timeout_ns * 1e-9
+                while self._wait_and_serve(self._ws, timeout_ns):
+                    if timeout_ns > 0:
+                        timeout_ns = max(0, int((end - time.monotonic()) * 1e9))
             finally:
                 self._spinner = None
                 if self._is_shutdown:
                     self._release()
 
-    def _dispatch(self, ws: Any) -> None:
-        """Serve every entity the wait found ready (each once)."""
+    def _wait_and_serve(self, ws: Any, timeout_ns: int) -> bool:
+        """One wait and its dispatch; True if it only waited out the events' period.
+
+        The QoS event handlers (two per publisher and subscription, rarely ready, each costing
+        rmw_fastrtps about 1.5 us per wait) are in the wait set only when EVENT_PERIOD has
+        passed since the last time; a wait without them lasts at most until then, and if it
+        ends so with nothing ready, the caller waits again with them for the rest of the time.
+        """
+        ws.clear_entities()
+        for add, handle in self._adds:
+            add(handle)
+        with_events = True
+        wait_ns = timeout_ns
+        if self._event_adds:
+            now = time.monotonic()
+            if now >= self._events_due:
+                self._events_due = now + EVENT_PERIOD
+                for add, handle in self._event_adds:
+                    add(handle)
+            else:
+                with_events = False
+                cap = int((self._events_due - now) * 1e9) + 1
+                if timeout_ns < 0 or timeout_ns > cap:
+                    wait_ns = cap
+        for wt in self._waitables:
+            wt.add_to_wait_set(ws)
+        ws.wait(wait_ns)
+        if self._is_shutdown:
+            return False
+        if not self._ctx.ok():  # shut down, maybe by rclpy's signal handler
+            self._dirty = True
+            return False
+        found = self._dispatch(ws, with_events)
+        return wait_ns != timeout_ns and not found and not ws.get_ready_entities('guard_condition')
+
+    def _dispatch(self, ws: Any, with_events: bool) -> int:
+        """Serve every entity the wait found ready (each once); how many were ready."""
+        found = 0
         ready = ws.get_ready_entities
         if self._timers:
-            for ptr in ready('timer'):
+            ready_timers = ready('timer')
+            found += len(ready_timers)
+            for ptr in ready_timers:
                 tentry = self._timers.get(ptr)
                 if tentry is None:
                     continue
@@ -381,7 +419,9 @@ class LeanExecutor(Executor):
                 if callback is not None:
                     self._after(callback())
         if self._subs:
-            for ptr in ready('subscription'):
+            ready_subscriptions = ready('subscription')
+            found += len(ready_subscriptions)
+            for ptr in ready_subscriptions:
                 sentry = self._subs.get(ptr)
                 if sentry is None:
                     continue
@@ -396,7 +436,9 @@ class LeanExecutor(Executor):
                 else:
                     self._after(sub.callback(taken[0], taken[1]))
         if self._services:
-            for ptr in ready('service'):
+            ready_services = ready('service')
+            found += len(ready_services)
+            for ptr in ready_services:
                 ventry = self._services.get(ptr)
                 if ventry is None:
                     continue
@@ -412,7 +454,9 @@ class LeanExecutor(Executor):
                 else:
                     srv.send_response(response, header)
         if self._clients:
-            for ptr in ready('client'):
+            ready_clients = ready('client')
+            found += len(ready_clients)
+            for ptr in ready_clients:
                 centry = self._clients.get(ptr)
                 if centry is None:
                     continue
@@ -429,23 +473,27 @@ class LeanExecutor(Executor):
                 future._set_executor(self)
                 future.set_result(response)
         if self._user_guards:
-            for ptr in ready('guard_condition'):
+            ready_guards = ready('guard_condition')
+            found += len(ready_guards)
+            for ptr in ready_guards:
                 gc = self._user_guards.get(ptr)
                 if gc is None or (self._dirty and self._gone(gc)):
                     continue
                 if gc.callback is not None:
                     self._after(gc.callback())
-        if self._events:
+        if with_events and self._events:
             is_ready = ws.is_ready
             for index, (handler, ehandle) in enumerate(self._events):
                 if not is_ready('event', index) or (self._dirty and self._gone(handler)):
                     continue
+                found += 1
                 data = ehandle.take_event()
                 if data:
                     self._after(handler.callback(data))
         for wt in self._waitables:
             if (self._dirty and self._gone(wt)) or not wt.is_ready(ws):
                 continue
+            found += 1
             try:
                 data = wt.take_data()
             except InvalidHandle:
@@ -453,6 +501,7 @@ class LeanExecutor(Executor):
             for future in wt._futures:
                 future._set_executor(self)
             self._spawn(wt.execute(data))
+        return found
 
     # --- tasks ----------------------------------------------------------------------------
 
