@@ -354,17 +354,16 @@ class LeanExecutor(Executor):
                     self._rebuild()
                     if self._ws is None:  # the context is gone
                         return
-                end = time.monotonic() + timeout_ns * 1e-9
-                while self._wait_and_serve(self._ws, timeout_ns):
-                    if timeout_ns > 0:
-                        timeout_ns = max(0, int((end - time.monotonic()) * 1e9))
+                again = self._wait_and_serve(self._ws, timeout_ns)
+                while again is not None:
+                    again = self._wait_and_serve(self._ws, again)
             finally:
                 self._spinner = None
                 if self._is_shutdown:
                     self._release()
 
-    def _wait_and_serve(self, ws: Any, timeout_ns: int) -> bool:
-        """One wait and its dispatch; True if it only waited out the events' period.
+    def _wait_and_serve(self, ws: Any, timeout_ns: int) -> int | None:
+        """One wait and its dispatch; the time left [ns] if it only waited out the events' period.
 
         The QoS event handlers (two per publisher and subscription, rarely ready, each costing
         rmw_fastrtps about 1.5 us per wait) are in the wait set only when EVENT_PERIOD has
@@ -391,12 +390,15 @@ class LeanExecutor(Executor):
             wt.add_to_wait_set(ws)
         ws.wait(wait_ns)
         if self._is_shutdown:
-            return False
+            return None
         if not self._ctx.ok():  # shut down, maybe by rclpy's signal handler
             self._dirty = True
-            return False
-        found = self._dispatch(ws, with_events)
-        return wait_ns != timeout_ns and not found and not ws.get_ready_entities('guard_condition')
+            return None
+        if self._dispatch(ws, with_events) or wait_ns == timeout_ns:
+            return None
+        if ws.get_ready_entities('guard_condition'):  # woken: let the caller look at its state
+            return None
+        return -1 if timeout_ns < 0 else max(0, timeout_ns - wait_ns)
 
     def _dispatch(self, ws: Any, with_events: bool) -> int:
         """Serve every entity the wait found ready (each once); how many were ready."""
