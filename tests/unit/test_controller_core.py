@@ -421,7 +421,7 @@ def test_every_robots_command_equals_the_reference_simulators_law(
     name: str, heading: str | None, seed: int | None
 ) -> None:
     sc, k, t, poses = _state(name, heading, seed)
-    errors, heading_errors, inputs = _Law(sc)(t, poses)
+    errors, heading_errors, inputs, *_ = _Law(sc)(t, poses)
     controllers, samples = _observe_all(sc, k, t, poses)
     commands = _commands(sc, controllers, samples)
     for col, rid in enumerate(sc.robot_ids):
@@ -482,7 +482,7 @@ def test_a_missing_neighbour_acts_as_if_its_link_were_cut() -> None:
     sc = _scenario(TRACKING)
     cut = _with_edges([{'between': [1, 2], 'c_x': 50.0, 'c_y': 120.0}])
     k, t, poses = _random_state(sc, 12)
-    _errors, _heading, inputs = _Law(cut)(t, poses)
+    _errors, _heading, inputs, *_ = _Law(cut)(t, poses)
     controllers, samples = _observe_all(sc, k, t, poses)
     command = controllers[2].command(samples[2], {1: samples[1].e})
     assert command.missing == (3,)

@@ -8,7 +8,9 @@ policy and the control period. Each step it
    desired state from the virtual-centre reference (:func:`desired_from_reference`) and its
    tracking error (:meth:`RobotController.observe`), which it publishes to its neighbours;
 2. combines that with the tracking errors its neighbours published for the same step into
-   mu_i and the command (v_i, omega_i) (:meth:`RobotController.command`).
+   mu_i and the command (v_i, omega_i) of the scenario's control law, saturated into its
+   robot's limits (:meth:`RobotController.command`; :mod:`formation_ctrl.core.laws`,
+   :mod:`formation_ctrl.core.limits`).
 
 The calls, and their order, are exactly those of the sampled-data reference simulator
 (:func:`formation_ctrl.core.reference.simulate_sampled`), so a lockstep run equals it to rounding.
@@ -25,15 +27,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from formation_ctrl.core.control_law import (
-    Coupling,
-    RobotGains,
-    control,
-    mu,
-    tracking_error,
-    wrap_angle,
-)
+from formation_ctrl.core.control_law import Coupling, RobotGains, tracking_error, wrap_angle
 from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.laws import ControlLaw, law_control, law_mu, law_share
+from formation_ctrl.core.limits import Limits, saturate
 from formation_ctrl.core.scenario import Scenario
 from formation_ctrl.core.trajectory import (
     DesiredState,
@@ -57,24 +54,6 @@ __all__ = [
 ]
 
 Vector = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Actuator limits: |v| <= v_max [m/s], |omega| <= omega_max [rad/s]; inf = no limit."""
-
-    v_max: float = math.inf
-    omega_max: float = math.inf
-
-    def __post_init__(self) -> None:
-        for name in ('v_max', 'omega_max'):
-            value = getattr(self, name)
-            if not (value > 0.0):
-                raise FormationError(f'Limits.{name} must be > 0, got {value!r}')
-
-    @property
-    def active(self) -> bool:
-        return math.isfinite(self.v_max) or math.isfinite(self.omega_max)
 
 
 @dataclass(frozen=True)
@@ -142,7 +121,8 @@ class ControllerConfig:
     control period [ns]; ``initial_heading`` [rad] the branch the first odometry heading is
     unwrapped to; ``stale_after`` [s]: a neighbour whose latest tracking error is older than
     this (relative to the robot's own state) is treated as absent (its coupling term drops out
-    of mu_i); ``limits`` optional actuator limits applied after the law; ``links`` optional
+    of mu_i); ``limits`` the robot's actuator limits, applied after the law
+    (:func:`~formation_ctrl.core.limits.saturate`); ``law`` the control law; ``links`` optional
     injected delay and loss on the incoming neighbour links; ``heading`` the robot's desired
     heading continued along time (:class:`~formation_ctrl.core.trajectory.HeadingTrack`, built
     from the scenario exactly as the reference simulator's); without it the desired heading is
@@ -160,6 +140,7 @@ class ControllerConfig:
     limits: Limits = Limits()
     links: LinkImpairment = LinkImpairment()
     heading: HeadingTrack | None = None
+    law: ControlLaw = ControlLaw()
 
     @classmethod
     def from_scenario(
@@ -171,13 +152,23 @@ class ControllerConfig:
         links: LinkImpairment | None = None,
     ) -> ControllerConfig:
         """Extract what robot ``robot_id`` may know from a whole scenario (a FormationError
-        names an unknown robot)."""
+        names an unknown robot).
+
+        The law and the limits are the robot's own from the scenario; ``limits`` (an
+        operator's, e.g. ``--v-max``) tighten them bound by bound
+        (:meth:`~formation_ctrl.core.limits.Limits.combined`; given alone, it is used as is).
+        """
         if robot_id not in scenario.robot_ids:
             raise FormationError(
                 f'robot {robot_id} is not in scenario {scenario.name!r} '
                 f'(robots: {", ".join(map(str, scenario.robot_ids))})'
             )
         spec = scenario.robot(robot_id)
+        own = spec.limits
+        if limits is not None and own.active:
+            own = own.combined(limits)
+        elif limits is not None:
+            own = limits
         return cls(
             robot_id=robot_id,
             gains=spec.gains,
@@ -187,9 +178,10 @@ class ControllerConfig:
             period_ns=scenario.period_ns,
             initial_heading=float(spec.initial_pose[2]),
             stale_after=stale_after,
-            limits=limits if limits is not None else Limits(),
+            limits=own,
             links=links if links is not None else LinkImpairment(),
             heading=scenario.heading_track(robot_id),
+            law=spec.law,
         )
 
     @property
@@ -318,7 +310,8 @@ class RobotController:
         return ErrorSample(step, t, pose, desired, e, theta_e)
 
     def command(self, own: ErrorSample, neighbour_errors: Mapping[int, Vector]) -> Command:
-        """Eq. (7)-(8) from the robot's own sample and its neighbours' errors ``(2,)`` [m].
+        """The command of the scenario's law (eq. (7)-(8), or the bounded law) from the robot's
+        own sample and its neighbours' errors ``(2,)`` [m], saturated into the robot's limits.
 
         Neighbours absent from ``neighbour_errors`` (missing or stale) are left out of mu_i,
         as if their link were cut (a documented policy, see docs/nodes.md).
@@ -326,24 +319,11 @@ class RobotController:
         cfg = self.config
         present = tuple(c for c in cfg.couplings if c.neighbour in neighbour_errors)
         missing = tuple(c.neighbour for c in cfg.couplings if c.neighbour not in neighbour_errors)
-        mu_i = mu(own.e, neighbour_errors, cfg.gains, present)
-        v_law, omega_law = control(own.pose, own.desired, own.theta_e, mu_i, cfg.gains)
-        v = min(max(v_law, -cfg.limits.v_max), cfg.limits.v_max)
-        omega = min(max(omega_law, -cfg.limits.omega_max), cfg.limits.omega_max)
-        self._last_omega = omega
-        ex, ey = float(own.e[0]), float(own.e[1])
-        share = own.theta_e * own.theta_e + cfg.gains.c_xe * ex * ex + cfg.gains.c_ye * ey * ey
-        for c in present:
-            other = neighbour_errors[c.neighbour]
-            sx, sy = ex - float(other[0]), ey - float(other[1])
-            share += 0.5 * (c.c_x * sx * sx + c.c_y * sy * sy)
-        return Command(
-            v,
-            omega,
-            v_law,
-            omega_law,
-            mu_i,
-            0.5 * share,
-            missing,
-            (v, omega) != (v_law, omega_law),
+        mu_i = law_mu(cfg.law, own.e, neighbour_errors, cfg.gains, present)
+        v_law, omega_law = law_control(
+            cfg.law, own.pose, own.desired, own.theta_e, mu_i, cfg.gains
         )
+        v, omega, acted = saturate(v_law, omega_law, cfg.limits)
+        self._last_omega = omega
+        share = law_share(cfg.law, own.e, own.theta_e, cfg.gains, present, neighbour_errors)
+        return Command(v, omega, v_law, omega_law, mu_i, share, missing, acted)

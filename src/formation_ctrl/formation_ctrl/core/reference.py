@@ -9,14 +9,20 @@
       ref = centre.reference(t_k)
       desired = desired_state(ref, *offset.evaluate(t_k), heading=track_i, t=t_k)
       e_i, theta_e = tracking_error(pose_i, desired, wrap)
-      mu_i = mu(e_i, {j: e_j for the neighbours}, gains, couplings)
-      v, omega = control(pose_i, desired, theta_e, mu_i, gains)
+      mu_i = law_mu(law_i, e_i, {j: e_j for the neighbours}, gains, couplings)
+      v, omega = law_control(law_i, pose_i, desired, theta_e, mu_i, gains)
+      v, omega, acted = saturate(v, omega, limits_i)             # the controller's limits
 
-  with t_k = step_time(k, period_ns) = (k * period_ns) * 1e-9 and track_i =
+  then, as the simulator does with the commands it holds, ``scenario.fleet_limits().apply``
+  (the same saturation: a no-op on commands the controllers already saturated), with
+  t_k = step_time(k, period_ns) = (k * period_ns) * 1e-9 and track_i =
   ``scenario.heading_track(i)`` (the desired heading continued along time, a pure function of
   t: the continuous run's solver may evaluate the right-hand side at any times, in any order).
 
-Both return a :class:`RunResult` sampled at the control-step times.
+Both return a :class:`RunResult` sampled at the control-step times, with the inputs applied
+(after the limits), the law's inputs before them and, per robot and step, whether a limit
+acted. In continuous time the limits act inside the right-hand side (a robot never moves
+faster than it can) and the flags are those of the output times.
 """
 
 from __future__ import annotations
@@ -25,14 +31,17 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from formation_ctrl.core.control_law import control, lyapunov, mu, tracking_error
+from formation_ctrl.core.control_law import tracking_error
 from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.kinematics import arc_step, unicycle_rhs
+from formation_ctrl.core.laws import law_control, law_lyapunov, law_mu
+from formation_ctrl.core.limits import saturate
 from formation_ctrl.core.scenario import Perturbation, Scenario
 from formation_ctrl.core.scenario import check_period as _check_period
 from formation_ctrl.core.timebase import step_time
@@ -63,7 +72,9 @@ class RunResult:
     ``V (K,)`` eq. (9); ``robot_ids (N,)``. ``mode`` is ``'continuous'`` or ``'sampled'``,
     ``period_ns`` the control (or output) period, ``diverged`` True when a sampled run was
     stopped early because an error exceeded :data:`DIVERGENCE_LIMIT` or became non-finite (the
-    arrays then end at the last finite step).
+    arrays then end at the last finite step). ``law_inputs (K, 2, N)`` are the law's commands
+    before the limits and ``saturated (K, N)`` whether a limit changed them (None in runs saved
+    before they existed).
     """
 
     t: NDArray[np.float64]
@@ -77,6 +88,14 @@ class RunResult:
     period_ns: int = 0
     diverged: bool = False
     scenario_name: str = ''
+    law_inputs: NDArray[np.float64] | None = None
+    saturated: NDArray[np.bool_] | None = None
+
+    def saturation_counts(self) -> NDArray[np.int64]:
+        """Steps in which a limit acted, per robot ``(N,)`` (zeros without the flags)."""
+        if self.saturated is None:
+            return np.zeros(self.robot_ids.size, dtype=np.int64)
+        return np.asarray(np.count_nonzero(self.saturated, axis=0), dtype=np.int64)
 
     def column(self, robot_id: int) -> int:
         """Column of robot ``robot_id`` in the arrays."""
@@ -87,20 +106,24 @@ class RunResult:
 
     def save(self, path: str | Path) -> None:
         """Write the run to an ``.npz`` file (numpy arrays only, no pickling)."""
-        np.savez(
-            path,
-            t=self.t,
-            poses=self.poses,
-            errors=self.errors,
-            heading_errors=self.heading_errors,
-            inputs=self.inputs,
-            V=self.V,
-            robot_ids=self.robot_ids,
-            mode=np.array(self.mode),
-            period_ns=np.array(self.period_ns, dtype=np.int64),
-            diverged=np.array(self.diverged),
-            scenario_name=np.array(self.scenario_name),
-        )
+        arrays: dict[str, NDArray[Any]] = {
+            't': self.t,
+            'poses': self.poses,
+            'errors': self.errors,
+            'heading_errors': self.heading_errors,
+            'inputs': self.inputs,
+            'V': self.V,
+            'robot_ids': self.robot_ids,
+            'mode': np.array(self.mode),
+            'period_ns': np.array(self.period_ns, dtype=np.int64),
+            'diverged': np.array(self.diverged),
+            'scenario_name': np.array(self.scenario_name),
+        }
+        if self.law_inputs is not None:
+            arrays['law_inputs'] = self.law_inputs
+        if self.saturated is not None:
+            arrays['saturated'] = self.saturated
+        np.savez(path, allow_pickle=False, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> RunResult:
@@ -118,6 +141,8 @@ class RunResult:
                 period_ns=int(data['period_ns']),
                 diverged=bool(data['diverged']),
                 scenario_name=str(data['scenario_name']),
+                law_inputs=data['law_inputs'] if 'law_inputs' in data else None,
+                saturated=data['saturated'] if 'saturated' in data else None,
             )
 
 
@@ -132,11 +157,22 @@ class _Law:
         self.gains = scenario.gains
         self.couplings = [scenario.couplings(i) for i in self.ids]
         self.wrap = scenario.wrap_heading_error
+        self.laws = [r.law for r in scenario.robots]
+        self.limits = scenario.limits
+        self.fleet = scenario.fleet_limits()
 
     def __call__(
         self, t: float, poses: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(errors (2,N), heading_errors (N,), inputs (2,N))`` for ``poses (3,N)`` at t."""
+    ) -> tuple[
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+    ]:
+        """``(errors (2,N), heading_errors (N,), inputs (2,N), law inputs (2,N), saturated
+        (N,))`` for ``poses (3,N)`` at t: each controller's calls, then the simulator's
+        limits."""
         ref = self.scenario.virtual_centre.reference(t)
         columns = np.asarray(poses, dtype=np.float64).T.tolist()
         desired = []
@@ -149,13 +185,23 @@ class _Law:
             errors[rid] = e
             heading.append(th_e)
         inputs = []
+        law_inputs = []
+        acted = []
         for k, rid in enumerate(self.ids):
-            m = mu(errors[rid], errors, self.gains[k], self.couplings[k])
-            inputs.append(control(columns[k], desired[k], heading[k], m, self.gains[k]))
+            law = self.laws[k]
+            m = law_mu(law, errors[rid], errors, self.gains[k], self.couplings[k])
+            v, omega = law_control(law, columns[k], desired[k], heading[k], m, self.gains[k])
+            law_inputs.append((v, omega))
+            sv, sw, flag = saturate(v, omega, self.limits[k])
+            inputs.append((sv, sw))
+            acted.append(flag)
+        held, by_sim = self.fleet.apply(np.array(inputs).T)
         return (
             np.array([errors[rid] for rid in self.ids]).T,
             np.array(heading),
-            np.array(inputs).T,
+            held,
+            np.array(law_inputs).T,
+            np.asarray(np.array(acted, dtype=bool) | by_sim, dtype=np.bool_),
         )
 
 
@@ -213,8 +259,11 @@ def simulate_sampled(
     errors = np.empty((last + 1, 2, n))
     heading = np.empty((last + 1, n))
     inputs = np.empty((last + 1, 2, n))
+    law_inputs = np.empty((last + 1, 2, n))
+    saturated = np.zeros((last + 1, n), dtype=bool)
     lyap = np.empty(last + 1)
     q = _initial_poses(scenario)
+    kind = law.laws[0]
     every = max(1, round(1e9 / pns))
     diverged = False
     count = last + 1
@@ -222,13 +271,15 @@ def simulate_sampled(
         tk = step_time(k, pns)
         if k in jumps:
             _perturb(scenario, q, jumps[k])
-        e, th_e, u = law(tk, q)
+        e, th_e, u, u_law, acted = law(tk, q)
         t[k] = tk
         poses[k] = q
         errors[k] = e
         heading[k] = th_e
         inputs[k] = u
-        lyap[k] = lyapunov(e, th_e, gains, edges, robot_ids=ids)
+        law_inputs[k] = u_law
+        saturated[k] = acted
+        lyap[k] = law_lyapunov(kind, e, th_e, gains, edges, robot_ids=ids)
         if not (np.all(np.isfinite(u)) and np.max(np.abs(e)) < DIVERGENCE_LIMIT):
             diverged = True
             count = k + 1
@@ -252,6 +303,8 @@ def simulate_sampled(
         period_ns=pns,
         diverged=diverged,
         scenario_name=scenario.name,
+        law_inputs=law_inputs[:count],
+        saturated=saturated[:count],
     )
 
 
@@ -282,7 +335,7 @@ def simulate_continuous(
 
     def rhs(tt: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         q = y.reshape(3, n)
-        _, _, u = law(tt, q)
+        u = law(tt, q)[2]
         if progress is not None and tt >= mark[0] + 1.0:
             mark[0] = math.floor(tt)
             progress(tt)
@@ -322,11 +375,17 @@ def simulate_continuous(
     errors = np.empty((last + 1, 2, n))
     heading = np.empty((last + 1, n))
     inputs = np.empty((last + 1, 2, n))
+    law_inputs = np.empty((last + 1, 2, n))
+    saturated = np.zeros((last + 1, n), dtype=bool)
     lyap = np.empty(last + 1)
+    kind = law.laws[0]
     for k, tk in enumerate(times):
-        e, th_e, u = law(float(tk), poses[k])
+        e, th_e, u, u_law, acted = law(float(tk), poses[k])
         errors[k], heading[k], inputs[k] = e, th_e, u
-        lyap[k] = lyapunov(e, th_e, scenario.gains, scenario.edges, robot_ids=scenario.robot_ids)
+        law_inputs[k], saturated[k] = u_law, acted
+        lyap[k] = law_lyapunov(
+            kind, e, th_e, scenario.gains, scenario.edges, robot_ids=scenario.robot_ids
+        )
     return RunResult(
         times,
         poses,
@@ -339,6 +398,8 @@ def simulate_continuous(
         period_ns=pns,
         diverged=False,
         scenario_name=scenario.name,
+        law_inputs=law_inputs,
+        saturated=saturated,
     )
 
 

@@ -25,7 +25,17 @@ traceback, no hang, bounded memory. Checked:
   desired heading that turns by less than :data:`MAX_TURN_PER_STEP` per control step (so that
   the :class:`~formation_ctrl.core.trajectory.HeadingTrack` continues it without jumps);
 * the control period against the gains: ``period <= max_stable_period(scenario)``
-  (see :func:`fastest_mode`, :func:`max_stable_period` and :data:`HEADING_STEP`).
+  (see :func:`fastest_mode`, :func:`max_stable_period` and :data:`HEADING_STEP`);
+* robot limits (``limits``, fleet-wide, and ``robots[k].limits``, key by key over it; see
+  :mod:`formation_ctrl.core.limits`): positive numbers or constant expressions; at every
+  control step the desired inputs alone must be feasible (|v^d| <= v_max, |omega^d| <=
+  omega_max, |v^d| + (b/2)|omega^d| <= r w_max), whatever the law; the error names the robot,
+  the time and the value;
+* the control law (``control_law: paper`` or ``{type: bounded, a: ...}``, per-robot
+  ``robots[k].gains.a``; :mod:`formation_ctrl.core.laws`): the bounded law needs isotropic gains
+  (c_xe = c_ye, c_x = c_y) and a > 0, and its a-priori bounds
+  (:func:`~formation_ctrl.core.bounded_law.a_priori_bounds`) must fit inside the robot's
+  limits; the error says which bound exceeds which limit by how much.
 
 Gains outside the hypotheses of Theorems 3.1 and 3.2 load, with a warning in
 :attr:`Scenario.warnings` that says which hypothesis is lost and what the paper's proof still
@@ -58,9 +68,12 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from formation_ctrl.core.bounded_law import APrioriBounds, a_priori_bounds, gradient_bound
 from formation_ctrl.core.control_law import Coupling, RobotGains, error_jacobian
 from formation_ctrl.core.errors import ExpressionError, FormationError, ScenarioError, shorten
 from formation_ctrl.core.expressions import TimeFunction, is_real_number
+from formation_ctrl.core.laws import LAWS, ControlLaw
+from formation_ctrl.core.limits import FleetLimits, Limits, Wheels
 from formation_ctrl.core.timebase import step_time
 from formation_ctrl.core.trajectory import (
     DesiredState,
@@ -111,7 +124,7 @@ __all__ = [
 
 FORMAT_VERSION = 1
 #: Changes whenever the checks change, so a digest from an older validator is not trusted.
-VALIDATOR_VERSION = 'formation_ctrl-scenario-2'
+VALIDATOR_VERSION = 'formation_ctrl-scenario-3'
 #: Default of the scenario key ``min_desired_speed`` [m/s]: the smallest desired speed v_i^d
 #: accepted anywhere in the run. The theorems need v^d bounded away from zero; any positive
 #: floor satisfies them, so the default only refuses trajectories that (nearly) stop, where
@@ -151,6 +164,8 @@ MAX_CONTROL_RATE = 1e6
 MAX_ROBOT_STEPS = 20_000_000
 #: Largest gain [1/s].
 MAX_GAIN = 1e6
+#: Largest actuator limit and bounded-law speed margin [m/s, rad/s, m].
+MAX_LIMIT = 1e6
 #: Largest |position| and |offset| [m] (initial poses, the VC, offsets, perturbations).
 MAX_COORDINATE = 1e6
 #: Largest |angle| [rad] (initial headings, theta_vc^d, perturbation turns).
@@ -171,6 +186,8 @@ _TOP_KEYS = (
     'control_rate',
     'heading_error',
     'min_desired_speed',
+    'control_law',
+    'limits',
     'virtual_centre',
     'robots',
     'edges',
@@ -181,12 +198,15 @@ _HEADING_POLICIES = ('unwrapped', 'wrapped')
 
 @dataclass(frozen=True, eq=False)
 class RobotSpec:
-    """One robot: id (1..n), ``initial_pose (3,)`` [m, m, rad; world], gains, offset l_i^d."""
+    """One robot: id (1..n), ``initial_pose (3,)`` [m, m, rad; world], gains, offset l_i^d,
+    its actuator ``limits`` and the control ``law`` it runs."""
 
     id: int
     initial_pose: NDArray[np.float64]
     gains: RobotGains
     offset: Offset
+    limits: Limits = Limits()
+    law: ControlLaw = ControlLaw()
 
 
 @dataclass(frozen=True)
@@ -265,6 +285,35 @@ class Scenario:
     def gains(self) -> tuple[RobotGains, ...]:
         """Gains of every robot, in scenario order."""
         return tuple(r.gains for r in self.robots)
+
+    @property
+    def control_law(self) -> str:
+        """The law every robot runs: 'paper' or 'bounded'."""
+        return self.robots[0].law.kind if self.robots else 'paper'
+
+    @property
+    def limits(self) -> tuple[Limits, ...]:
+        """Every robot's actuator limits, in scenario order."""
+        return tuple(r.limits for r in self.robots)
+
+    def fleet_limits(self) -> FleetLimits:
+        """The limits of every robot as one :class:`FleetLimits` (what the simulator applies)."""
+        cached = self._cache.get('fleet_limits')
+        if not isinstance(cached, FleetLimits):
+            cached = FleetLimits(self.limits)
+            self._cache['fleet_limits'] = cached
+        return cached
+
+    def a_priori_bounds(self, robot_id: int) -> APrioriBounds | None:
+        """The bounded law's a-priori bounds of robot ``robot_id`` over the run (None for the
+        paper's law; computed by the validation, or on first use after a trusted load)."""
+        robot = self.robot(robot_id)
+        if not robot.law.bounded:
+            return None
+        bounds: dict[int, APrioriBounds] = self._cache.setdefault('a_priori', {})
+        if robot_id not in bounds:
+            _sample_robots(self, [self.index(robot_id)])
+        return bounds[robot_id]
 
     @property
     def is_coordination(self) -> bool:
@@ -615,6 +664,21 @@ class _Checker:
             raise self.fail(path, 'expected a list', value)
         return list(value)
 
+    def constant(self, value: object, path: str, limit: float) -> float:
+        """A number > 0 given as a number or a constant expression (e.g. ``pi``), <= limit."""
+        if isinstance(value, str):
+            function = self.expression(value, path)
+            if function.constant is None:
+                raise self.fail(path, 'expected a number or a constant expression', value)
+            number = function.constant
+        else:
+            number = self.number(value, path)
+        if not number > 0.0:
+            raise self.fail(path, 'must be > 0', value)
+        if number > limit:
+            raise self.fail(path, f'must be <= {limit:g}', value)
+        return number
+
     def expression(self, value: object, path: str) -> TimeFunction:
         if not (is_real_number(value) or isinstance(value, str)):
             raise self.fail(path, 'expected a number or an expression string', value)
@@ -669,6 +733,9 @@ def parse_scenario(
     if not 0.0 < min_speed <= 1e3:
         raise ck.fail('min_desired_speed', 'must be within (0, 1000] m/s', min_speed)
 
+    law_kind, margin = _parse_law(ck, top.get('control_law', 'paper'))
+    fleet_limits = _parse_limits(ck, top.get('limits', {}), 'limits', Limits())
+
     vc_map = ck.mapping(
         ck.require(top, 'virtual_centre', ''), 'virtual_centre', ('variant', 'x', 'y', 'theta')
     )
@@ -680,7 +747,7 @@ def parse_scenario(
         )
     )
 
-    robots = _parse_robots(ck, ck.require(top, 'robots', ''))
+    robots = _parse_robots(ck, ck.require(top, 'robots', ''), law_kind, margin, fleet_limits)
     if duration * rate > MAX_ROBOT_STEPS / len(robots):
         raise ck.fail(
             'duration',
@@ -690,6 +757,15 @@ def parse_scenario(
         )
     ids = [r.id for r in robots]
     edges = _parse_edges(ck, top.get('edges', []), ids)
+    if law_kind == 'bounded':
+        for k, e in enumerate(edges):
+            if e.c_x != e.c_y:
+                raise ck.fail(
+                    f'edges[{k}]',
+                    f'the bounded law needs isotropic coupling gains c_x = c_y (k_ij), got '
+                    f'c_x = {e.c_x:g}, c_y = {e.c_y:g}',
+                    show=False,
+                )
     perturbations = _parse_perturbations(ck, top.get('perturbations', []), ids, duration)
 
     scenario = Scenario(
@@ -719,7 +795,53 @@ def parse_scenario(
     return scenario
 
 
-def _parse_robots(ck: _Checker, value: object) -> list[RobotSpec]:
+_LAW_KEYS = ('type', 'a')
+_LIMIT_KEYS = ('v_max', 'omega_max', 'wheels')
+_WHEEL_KEYS = ('radius', 'track_width', 'max_speed')
+
+
+def _parse_law(ck: _Checker, value: object) -> tuple[str, float | None]:
+    """``control_law``: a name (``paper``, ``bounded``) or ``{type: NAME, a: MARGIN}``."""
+    if isinstance(value, str):
+        kind, margin_value = value, None
+        path = 'control_law'
+    else:
+        entry = ck.mapping(value, 'control_law', _LAW_KEYS)
+        kind = ck.require(entry, 'type', 'control_law')
+        margin_value = entry.get('a')
+        path = 'control_law.type'
+    if not isinstance(kind, str) or kind not in LAWS:
+        raise ck.fail(path, f'expected one of {", ".join(LAWS)}', kind)
+    if margin_value is None:
+        return kind, None
+    if kind != 'bounded':
+        raise ck.fail('control_law.a', 'a speed margin is a parameter of the bounded law only')
+    return kind, ck.constant(margin_value, 'control_law.a', MAX_LIMIT)
+
+
+def _parse_limits(ck: _Checker, value: object, path: str, base: Limits) -> Limits:
+    """A ``limits`` mapping over ``base`` (keys given replace base's, ``wheels`` as a whole)."""
+    entry = ck.mapping(value, path, _LIMIT_KEYS)
+    v_max, omega_max, wheels = base.v_max, base.omega_max, base.wheels
+    if 'v_max' in entry:
+        v_max = ck.constant(entry['v_max'], f'{path}.v_max', MAX_LIMIT)
+    if 'omega_max' in entry:
+        omega_max = ck.constant(entry['omega_max'], f'{path}.omega_max', MAX_LIMIT)
+    if 'wheels' in entry:
+        wpath = f'{path}.wheels'
+        wmap = ck.mapping(entry['wheels'], wpath, _WHEEL_KEYS)
+        wheels = Wheels(
+            *(
+                ck.constant(ck.require(wmap, k, wpath), f'{wpath}.{k}', MAX_LIMIT)
+                for k in _WHEEL_KEYS
+            )
+        )
+    return Limits(v_max, omega_max, wheels)
+
+
+def _parse_robots(
+    ck: _Checker, value: object, law_kind: str, margin: float | None, fleet_limits: Limits
+) -> list[RobotSpec]:
     items = ck.list(value, 'robots')
     if not items:
         raise ck.fail('robots', 'at least one robot is needed', value)
@@ -729,7 +851,7 @@ def _parse_robots(ck: _Checker, value: object) -> list[RobotSpec]:
     seen: dict[int, int] = {}
     for k, item in enumerate(items):
         path = f'robots[{k}]'
-        entry = ck.mapping(item, path, ('id', 'initial_pose', 'gains', 'offset'))
+        entry = ck.mapping(item, path, ('id', 'initial_pose', 'gains', 'offset', 'limits'))
         rid = ck.integer(ck.require(entry, 'id', path), f'{path}.id')
         if not 1 <= rid <= MAX_ROBOT_ID:
             raise ck.fail(
@@ -742,29 +864,71 @@ def _parse_robots(ck: _Checker, value: object) -> list[RobotSpec]:
         pose_items = ck.list(pose_value, f'{path}.initial_pose')
         if len(pose_items) != 3:
             raise ck.fail(f'{path}.initial_pose', 'expected [x, y, theta]', pose_value)
-        limits = (MAX_COORDINATE, MAX_COORDINATE, MAX_ANGLE)
+        extents = (MAX_COORDINATE, MAX_COORDINATE, MAX_ANGLE)
         pose = np.array(
             [
-                ck.number(v, f'{path}.initial_pose[{m}]', limits[m])
+                ck.number(v, f'{path}.initial_pose[{m}]', extents[m])
                 for m, v in enumerate(pose_items)
             ]
         )
         pose.setflags(write=False)
         gpath = f'{path}.gains'
-        gmap = ck.mapping(ck.require(entry, 'gains', path), gpath, ('c_xe', 'c_ye', 'c_theta'))
+        gmap = ck.mapping(
+            ck.require(entry, 'gains', path), gpath, ('c_xe', 'c_ye', 'c_theta', 'a')
+        )
         gains = RobotGains(
             ck.gain(ck.require(gmap, 'c_xe', gpath), f'{gpath}.c_xe'),
             ck.gain(ck.require(gmap, 'c_ye', gpath), f'{gpath}.c_ye'),
             ck.gain(ck.require(gmap, 'c_theta', gpath), f'{gpath}.c_theta', positive=True),
         )
+        law = _robot_law(ck, gmap, gpath, gains, law_kind, margin)
+        limits = fleet_limits
+        if 'limits' in entry:
+            limits = _parse_limits(ck, entry['limits'], f'{path}.limits', fleet_limits)
         opath = f'{path}.offset'
         omap = ck.mapping(ck.require(entry, 'offset', path), opath, ('x', 'y'))
         offset = Offset(
             ck.expression(ck.require(omap, 'x', opath), f'{opath}.x'),
             ck.expression(ck.require(omap, 'y', opath), f'{opath}.y'),
         )
-        robots.append(RobotSpec(rid, pose, gains, offset))
+        robots.append(RobotSpec(rid, pose, gains, offset, limits, law))
     return robots
+
+
+def _robot_law(
+    ck: _Checker,
+    gmap: Mapping[Any, Any],
+    gpath: str,
+    gains: RobotGains,
+    law_kind: str,
+    margin: float | None,
+) -> ControlLaw:
+    """The robot's :class:`ControlLaw` (its ``gains.a`` over ``control_law.a``)."""
+    if law_kind != 'bounded':
+        if 'a' in gmap:
+            raise ck.fail(
+                f'{gpath}.a',
+                'a speed margin is a parameter of the bounded law only (set '
+                'control_law: {type: bounded, a: ...})',
+            )
+        return ControlLaw()
+    if gains.c_xe != gains.c_ye:
+        raise ck.fail(
+            gpath,
+            f'the bounded law needs isotropic tracking gains c_xe = c_ye (k_i), got c_xe = '
+            f'{gains.c_xe:g}, c_ye = {gains.c_ye:g}',
+            show=False,
+        )
+    if 'a' in gmap:
+        margin = ck.constant(gmap['a'], f'{gpath}.a', MAX_LIMIT)
+    if margin is None:
+        raise ck.fail(
+            f'{gpath}.a',
+            'the bounded law needs a speed margin a [m/s]: control_law: {type: bounded, a: ...} '
+            'or gains.a per robot',
+            show=False,
+        )
+    return ControlLaw('bounded', margin)
 
 
 def _parse_edges(ck: _Checker, value: object, ids: list[int]) -> list[Edge]:
@@ -961,6 +1125,7 @@ class _RobotState:
         self.robot = robot
         self.headings: list[NDArray[np.float64]] = []
         self.v_max = 0.0
+        self.bounds: APrioriBounds | None = None
 
 
 def _check_range(
@@ -1025,6 +1190,11 @@ def _sample_robots(scenario: Scenario, indices: Sequence[int] | range) -> None:
             scenario.period_ns, headings, _Extension(scenario, state.robot)
         )
         speeds[state.robot.id] = state.v_max
+    bounds: dict[int, APrioriBounds] = scenario._cache.setdefault('a_priori', {})
+    for state in states:
+        if state.bounds is not None:
+            _check_a_priori(scenario, state)
+            bounds[state.robot.id] = state.bounds
 
 
 def _check_robot_chunk(
@@ -1088,6 +1258,107 @@ def _check_robot_chunk(
         )
     state.headings.append(headings)
     state.v_max = max(state.v_max, float(np.max(v)))
+    _check_feasible(scenario, state, times, v, omega)
+
+
+def _check_feasible(
+    scenario: Scenario,
+    state: _RobotState,
+    times: NDArray[np.float64],
+    v: NDArray[np.float64],
+    omega: NDArray[np.float64],
+) -> None:
+    """The desired inputs alone within the robot's limits at every step of the chunk; the
+    bounded law's a-priori bounds accumulated over the chunks."""
+    robot = state.robot
+    limits = robot.limits
+    where = f'{scenario.source}: robots[{state.k}] (id {robot.id})'
+    turn = np.abs(omega)
+    rows = [
+        ('desired speed v^d', v, limits.v_max, 'm/s', 'v_max'),
+        ('desired turn rate |omega^d|', turn, limits.omega_max, 'rad/s', 'omega_max'),
+    ]
+    wheels = limits.wheels
+    if wheels is not None:
+        rows.append(
+            (
+                f'|v^d| + (b/2)|omega^d| (b/2 = {wheels.half_track:g} m)',
+                v + wheels.half_track * turn,
+                wheels.bound,
+                'm/s',
+                'wheel limit r w_max',
+            )
+        )
+    for what, values, bound, unit, key in rows:
+        over = np.flatnonzero(values > bound)
+        if over.size:
+            m = int(over[0])
+            raise ScenarioError(
+                f'{where}: {what} = {values[m]:.4g} {unit} at t = {times[m]:.6g} s exceeds the '
+                f"robot's {key} = {bound:g} {unit} by {values[m] - bound:.3g} {unit}: no law "
+                'can follow this trajectory (slow the virtual centre, shrink the formation or '
+                'raise the limit)'
+            )
+    if robot.law.bounded:
+        bounds = a_priori_bounds(
+            v,
+            omega,
+            robot.gains,
+            robot.law.a,
+            gradient_bound(robot.gains, scenario.couplings(robot.id)),
+            None if wheels is None else wheels.half_track,
+        )
+        if state.bounds is not None:
+            bounds = APrioriBounds(*(max(a, b) for a, b in zip(bounds, state.bounds, strict=True)))
+        state.bounds = bounds
+
+
+def _check_a_priori(scenario: Scenario, state: _RobotState) -> None:
+    """The bounded law's a-priori bounds of one robot inside its limits (names the bound, the
+    limit and the excess)."""
+    robot = state.robot
+    bounds = state.bounds
+    assert bounds is not None
+    limits = robot.limits
+    a, c_theta = robot.law.a, robot.gains.c_theta
+    gradient = gradient_bound(robot.gains, scenario.couplings(robot.id))
+    where = f'{scenario.source}: robots[{state.k}] (id {robot.id}): bounded law'
+    gains_hint = f'M = k_i + sum_j k_ij = {gradient:g} m/s'
+    rows = [
+        (
+            f'|v| <= max_t |v^d| + a = {bounds.v - a:.4g} + {a:g} = {bounds.v:.4g} m/s',
+            bounds.v,
+            limits.v_max,
+            f'v_max = {limits.v_max:g} m/s',
+            'lower a (control_law.a or gains.a)',
+        ),
+        (
+            f'|omega| <= max_t (|omega^d| + M |v^d|) + c_theta = {bounds.omega - c_theta:.4g} + '
+            f'{c_theta:g} = {bounds.omega:.4g} rad/s ({gains_hint})',
+            bounds.omega,
+            limits.omega_max,
+            f'omega_max = {limits.omega_max:g} rad/s',
+            'lower the gains k_i, k_ij or c_theta',
+        ),
+    ]
+    if limits.wheels is not None:
+        w = limits.wheels
+        rows.append(
+            (
+                f'|v| + (b/2)|omega| <= {bounds.wheel:.4g} m/s ({gains_hint}, b/2 = '
+                f'{w.half_track:g} m)',
+                bounds.wheel,
+                w.bound,
+                f'the wheel limit r w_max = {w.bound:g} m/s',
+                'lower a, the gains or c_theta',
+            )
+        )
+    for bound_text, bound, limit, limit_text, hint in rows:
+        if not bound <= limit:
+            raise ScenarioError(
+                f'{where}: the a-priori bound {bound_text} exceeds {limit_text} by '
+                f'{bound - limit:.3g} ({hint})'
+            )
 
 
 class _Extension:
