@@ -25,13 +25,28 @@ from dataclasses import dataclass
 
 __all__ = [
     'CONTROLLER_NODE',
+    'OBSERVER_NODE',
     'RECORDER_NODE',
+    'VIEWER_NODE',
     'SIM_NODE',
     'VIRTUAL_CENTER_NODE',
     'controller_node_name',
     'stack_node_name',
     'CLOCK',
     'CMD_VEL',
+    'DIAGNOSTICS',
+    'LYAPUNOV',
+    'MAP_FRAME',
+    'MARKERS',
+    'TF',
+    'TF_QOS',
+    'TF_STATIC',
+    'VIEWER_QOS',
+    'VIEWER_TOPICS',
+    'VIRTUAL_CENTRE_FRAME',
+    'WORLD_FRAME',
+    'base_link_frame',
+    'desired_frame',
     'LATEST',
     'ODOM',
     'PERTURB',
@@ -61,6 +76,9 @@ SIM_NODE = 'unicycle_sim'
 VIRTUAL_CENTER_NODE = 'virtual_center'
 CONTROLLER_NODE = 'controller'
 RECORDER_NODE = 'recorder'
+#: The viewer's nodes (stack namespace): markers for RViz/Foxglove, and the Foxglove bridge.
+OBSERVER_NODE = 'observer'
+VIEWER_NODE = 'viewer'
 
 
 @dataclass(frozen=True)
@@ -188,6 +206,81 @@ ROBOT_TOPICS: tuple[Topic, ...] = (ODOM, TRACKING_ERROR, STEP_CMD, CMD_VEL, STAT
 #: Topics of the stack as a whole.
 STACK_TOPICS: tuple[Topic, ...] = (CLOCK, VIRTUAL_CENTER, PERTURBATIONS)
 
+#: Coordinate frames (tf2 names: no leading slash). ``world`` is the fixed frame every pose,
+#: error and marker is expressed in; ``map`` -> ``world`` is a static identity (so that tools
+#: whose default fixed frame is ``map``, as RViz's, work unchanged); ``world`` ->
+#: ``robot{i}/base_link`` is robot i's pose (the simulator, every step, or decimated);
+#: ``world`` -> ``virtual_centre`` the virtual centre and ``virtual_centre`` ->
+#: ``robot{i}/desired`` robot i's desired pose p_i^d, theta_i^d (the virtual centre, at a
+#: viewer rate). Every transform is stamped with the sim time of the state it describes.
+WORLD_FRAME = 'world'
+MAP_FRAME = 'map'
+VIRTUAL_CENTRE_FRAME = 'virtual_centre'
+
+
+def base_link_frame(robot_id: int) -> str:
+    """Robot ``robot_id``'s body frame: ``robot{i}/base_link`` (x forward, z up)."""
+    return f'robot{int(robot_id)}/base_link'
+
+
+def desired_frame(robot_id: int) -> str:
+    """Robot ``robot_id``'s desired pose (x along the desired heading): ``robot{i}/desired``."""
+    return f'robot{int(robot_id)}/desired'
+
+
+#: tf2's own profiles: /tf as tf2_ros' TransformBroadcaster offers it (reliable, volatile, 100
+#: deep), /tf_static as its StaticTransformBroadcaster (reliable, transient local, 1 deep:
+#: exactly LATEST), so tf2 listeners, RViz and Foxglove match them as they match tf2_ros.
+TF_QOS = QosSpec('reliable', 'volatile', 'keep_last', 100)
+TF = Topic(
+    '/tf',
+    'tf2_msgs/msg/TFMessage',
+    TF_QOS,
+    False,
+    'unicycle_sim, virtual_center',
+    'world -> robot{i}/base_link (simulator); world -> virtual_centre -> robot{i}/desired '
+    '(virtual centre, viewer rate); stamps = sim time of the state',
+)
+TF_STATIC = Topic(
+    '/tf_static',
+    'tf2_msgs/msg/TFMessage',
+    LATEST,
+    False,
+    'virtual_center',
+    'map -> world (identity), once, latched',
+)
+MARKERS = Topic(
+    'markers',
+    'visualization_msgs/msg/MarkerArray',
+    LATEST,
+    False,
+    'observer',
+    'robots, desired positions, virtual centre, graph edges coloured by |sigma_ij|, trails '
+    '(viewer rate, frame world)',
+)
+LYAPUNOV = Topic(
+    'lyapunov',
+    'std_msgs/msg/Float64',
+    LATEST,
+    False,
+    'observer',
+    'V of eq. (9), the sum of the shares in status, of the newest complete step (viewer rate)',
+)
+DIAGNOSTICS = Topic(
+    '/diagnostics',
+    'diagnostic_msgs/msg/DiagnosticArray',
+    QosSpec(),
+    False,
+    'unicycle_sim, controller',
+    'health at 1 Hz (formation_ctrl.ros.diagnostics): OK/WARN/ERROR per simulator and controller',
+)
+#: What viewers (the observer, the Foxglove bridge) subscribe to the stack's topics with: best
+#: effort and volatile, so that a slow viewer costs the publishers no acknowledgements, no
+#: repairs and no backlog (it matches every reliable, transient local publisher).
+VIEWER_QOS = QosSpec('best_effort', 'volatile', 'keep_last', 10)
+#: Topics for viewers and monitors (not part of the control loop; not recorded by default).
+VIEWER_TOPICS: tuple[Topic, ...] = (TF, TF_STATIC, MARKERS, LYAPUNOV, DIAGNOSTICS)
+
 _ROBOT_NAME = re.compile(r'^robot(\d+)/(\w+)$')
 
 
@@ -265,7 +358,7 @@ def parse_robot_topic(name: str, stack_ns: str = '/') -> tuple[int, Topic] | Non
 
 def topic_of(name: str, stack_ns: str = '/') -> Topic | None:
     """The :class:`Topic` an absolute name belongs to (any robot id), or None."""
-    for t in STACK_TOPICS:
+    for t in STACK_TOPICS + VIEWER_TOPICS:
         if stack_topic(t, stack_ns) == name:
             return t
     parsed = parse_robot_topic(name, stack_ns)
