@@ -11,7 +11,10 @@ unwrapped), errors from /robot{i}/tracking_error, inputs and V (the sum of the r
 ``lyapunov_share``) from /robot{i}/status (inputs from /robot{i}/step_cmd if status is
 missing; V from eq. (9) of the recorded errors if a share is missing), perturbations from
 /perturbations (else from the scenario). Desired positions come from the scenario
-(Scenario.sample_desired), or are p_i + e_i without one.
+(Scenario.sample_desired), or are p_i + e_i without one. ``saturated (K, N)`` (1.0 where a
+limit changed the law's command, 0.0 where not, NaN where unknown) and ``missing (K, N)`` (the
+number of neighbours whose error was missing or stale) come from /robot{i}/status (NaN at the
+steps without a status message) or from a reference run (no missing neighbours there).
 """
 
 from __future__ import annotations
@@ -28,8 +31,8 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from formation_ctrl.core.control_law import lyapunov
 from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.laws import ControlLaw, law_lyapunov
 from formation_ctrl.core.paths import repository_root
 from formation_ctrl.core.reference import RunResult
 from formation_ctrl.core.scenario import Scenario, load_scenario, parse_scenario
@@ -84,6 +87,9 @@ class RunData:
     components: tuple[tuple[int, ...], ...]
     coordination: bool
     desired: Array
+    saturated: Array | None = None
+    missing: Array | None = None
+    control_law: str = 'paper'
 
     def column(self, robot_id: int) -> int:
         """Column of robot ``robot_id`` in the arrays."""
@@ -168,6 +174,9 @@ def from_run_result(result: RunResult, scenario: Scenario | None, source: str = 
         robot_ids=ids,
         perturbations=_within(_scheduled(scenario), t),
         desired=desired,
+        saturated=None if result.saturated is None else result.saturated.astype(np.float64),
+        missing=np.zeros((t.size, len(ids))),
+        control_law=scenario.control_law if scenario is not None else 'paper',
         **_graph(scenario, ids),
     )
 
@@ -249,6 +258,8 @@ def from_bag(
     heading = np.full((k_count, n_count), np.nan)
     inputs = np.full((k_count, 2, n_count), np.nan)
     shares = np.full((k_count, n_count), np.nan)
+    saturated = np.full((k_count, n_count), np.nan)
+    missing = np.full((k_count, n_count), np.nan)
     for col, i in enumerate(ids):
         status = per.get(f'/robot{i}/status', {})
         commands = per.get(f'/robot{i}/step_cmd', {})
@@ -269,14 +280,19 @@ def from_bag(
                 inputs[k, :, col] = (source.v, source.omega)
             if s in status:
                 shares[k, col] = status[s].lyapunov_share
+                saturated[k, col] = float(status[s].saturated)
+                missing[k, col] = status[s].missing_neighbours
         poses[:, 2, col] = np.unwrap(poses[:, 2, col])
     t = np.array(stamps, dtype=np.float64) * 1e-9
     if np.all(np.isfinite(shares)) or scenario is None:
         v_total = shares.sum(axis=1)
     else:
+        law = ControlLaw(scenario.control_law, 1.0 if scenario.control_law == 'bounded' else 0.0)
         v_total = np.array(
             [
-                lyapunov(errors[k], heading[k], scenario.gains, scenario.edges, robot_ids=ids)
+                law_lyapunov(
+                    law, errors[k], heading[k], scenario.gains, scenario.edges, robot_ids=ids
+                )
                 for k in range(k_count)
             ]
         )
@@ -296,6 +312,9 @@ def from_bag(
         robot_ids=ids,
         perturbations=_within(sorted(events, key=lambda m: m.time) or _scheduled(scenario), t),
         desired=desired,
+        saturated=saturated,
+        missing=missing,
+        control_law=scenario.control_law if scenario is not None else 'paper',
         **_graph(scenario, ids),
     )
 
