@@ -23,6 +23,8 @@ setup(
             'recorder = formation_ctrl.recording.recorder_node:main',
             'replayer = formation_ctrl.recording.replay_node:main',
             'perturb = formation_ctrl.ros.perturb_client:main',
+            'observer = formation_ctrl.ros.observer_node:main',
+            'viewer = formation_ctrl.recording.foxglove_bridge_node:main',
         ],
     },
 )

@@ -134,6 +134,12 @@ def _run_parser() -> argparse.ArgumentParser:
         metavar='DIR',
         help='node logs and summary.json go here (default: a new temporary directory)',
     )
+    parser.add_argument(
+        '--view',
+        action='store_true',
+        help='also start the live view: markers (observer) and a Foxglove WebSocket server on '
+        'ws://127.0.0.1:8765 (--param viewer:port:=N to change); see scripts/view.sh',
+    )
     return parser
 
 
@@ -199,6 +205,7 @@ def run_main(argv: Sequence[str]) -> int:
             bag=args.bag,
             logs=args.logs,
             params=args.param,
+            view=args.view,
             **_spec_options(args),  # type: ignore[arg-type]
         )
         logs = spec.logs or Path(tempfile.mkdtemp(prefix=f'formation-run-{spec.scenario.name}-'))

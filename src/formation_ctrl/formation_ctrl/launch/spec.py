@@ -7,7 +7,8 @@ scenario are checked before anything starts, and an error names the option and i
 
 1. the recorder (unless ``record`` is off), first, so that its subscriptions exist before
    anything is published;
-2. the virtual centre;
+2. with ``view``, the observer (markers) and the viewer (the Foxglove bridge); then the
+   virtual centre;
 3. one controller per robot, in scenario order, in namespace ``/robot{i}``;
 4. the simulator, last: it waits for every node above (``wait_for_nodes``), then starts t = 0.
 
@@ -82,7 +83,7 @@ ROLES: Mapping[str, Role] = {
             twist_commands contact_distance wait_for_stack wait_for_nodes startup_timeout
             step_timeout clock_period progress_period summary""")),
         Role('virtual_center', 'the virtual centre', 'formation_ctrl', 'virtual_center',
-             _names('scenario scenario_digest lead_time')),
+             _names('scenario scenario_digest lead_time tf_rate')),
         Role('controller', 'the controllers', 'formation_ctrl', 'controller', _names("""
             scenario scenario_digest robot_id lockstep stale_after v_max omega_max
             link_delay_steps link_loss link_seed wait_for_neighbours status_period""")),
@@ -90,6 +91,10 @@ ROLES: Mapping[str, Role] = {
             topics scenario scenario_digest all_topics exclude discovery_period output bags_root
             name log_time flush_period compression chunk_size qos_depth report_period drain_quiet
             drain_timeout""")),
+        Role('observer', 'the observer', 'formation_ctrl', 'observer',
+             _names('scenario scenario_digest rate trail_length sigma_good sigma_bad')),
+        Role('viewer', 'the live view', 'formation_ctrl', 'viewer',
+             _names('host port exclude discovery_period poll_period')),
     )
 }  # fmt: skip
 
@@ -216,6 +221,8 @@ class StackSpec:
     wait_for: tuple[str, ...] = ()
     #: Where the simulator writes its end-of-run summary (JSON); None: nowhere.
     summary: Path | None = None
+    #: Start the live view too: the observer (markers) and the Foxglove bridge (viewer).
+    view: bool = False
     #: How the options were given, for error messages: field -> label (default: the option).
     labels: InitVar[Mapping[str, str] | None] = None
 
@@ -259,6 +266,7 @@ class StackSpec:
         executor: str | None = None,
         wait_for: Sequence[str] = (),
         summary: str | Path | None = None,
+        view: bool = False,
         root: Path | None = None,
         now: float | None = None,
     ) -> StackSpec:
@@ -320,6 +328,7 @@ class StackSpec:
             params=tuple(passed),
             executor=executor,
             wait_for=tuple(dict.fromkeys(extra_wait)),
+            view=view,
             labels=labels,
             **options,  # type: ignore[arg-type]
         )
@@ -329,6 +338,8 @@ class StackSpec:
         names = ['/virtual_center', *(f'/robot{i}/controller' for i in self.robot_ids)]
         if self.record:
             names.append('/recorder')
+        if self.view:
+            names += ['/observer', '/viewer']
         return tuple(dict.fromkeys([*names, *self.wait_for]))
 
 
@@ -393,6 +404,9 @@ def processes(spec: StackSpec, install: Path | None = None) -> tuple[ProcessSpec
     out = []
     if spec.record:
         out.append(make('recorder', 'recorder', [*scenario, *p('output', spec.bag), *sim_time]))
+    if spec.view:
+        out.append(make('observer', 'observer', [*scenario, *sim_time]))
+        out.append(make('viewer', 'viewer', []))
     out.append(make('virtual_center', 'virtual_center', [*scenario, *sim_time]))
     for i in spec.robot_ids:
         args = [

@@ -34,6 +34,7 @@ __all__ = [
     'stack_node_name',
     'CLOCK',
     'CMD_VEL',
+    'COORDINATION_ERRORS',
     'DIAGNOSTICS',
     'LYAPUNOV',
     'MAP_FRAME',
@@ -266,6 +267,15 @@ LYAPUNOV = Topic(
     'observer',
     'V of eq. (9), the sum of the shares in status, of the newest complete step (viewer rate)',
 )
+COORDINATION_ERRORS = Topic(
+    'coordination_errors',
+    'std_msgs/msg/Float64MultiArray',
+    LATEST,
+    False,
+    'observer',
+    '|sigma_ij| [m] of each communication edge in scenario order (dim[0].label names them: '
+    "'1-2,2-3'), of the step the markers show",
+)
 DIAGNOSTICS = Topic(
     '/diagnostics',
     'diagnostic_msgs/msg/DiagnosticArray',
@@ -279,7 +289,14 @@ DIAGNOSTICS = Topic(
 #: repairs and no backlog (it matches every reliable, transient local publisher).
 VIEWER_QOS = QosSpec('best_effort', 'volatile', 'keep_last', 10)
 #: Topics for viewers and monitors (not part of the control loop; not recorded by default).
-VIEWER_TOPICS: tuple[Topic, ...] = (TF, TF_STATIC, MARKERS, LYAPUNOV, DIAGNOSTICS)
+VIEWER_TOPICS: tuple[Topic, ...] = (
+    TF,
+    TF_STATIC,
+    MARKERS,
+    LYAPUNOV,
+    COORDINATION_ERRORS,
+    DIAGNOSTICS,
+)
 
 _ROBOT_NAME = re.compile(r'^robot(\d+)/(\w+)$')
 

@@ -19,7 +19,8 @@ at which every robot's pose and error are known, with each robot's trail of rece
 * ``trails``: a LINE_STRIP per robot through its recent positions;
 * ``labels``: the robot's id above it; ``info``: sim time and V at the virtual centre.
 
-All markers are stamped with the snapshot's sim time and never expire (a newer array replaces
+:func:`coordination_errors` gives the edges' |sigma_ij| as a plottable array. All markers
+are stamped with the snapshot's sim time and never expire (a newer array replaces
 them: same namespace and id); :func:`clear_markers` deletes every marker (sent at start-up).
 """
 
@@ -33,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from geometry_msgs.msg import Point
 from numpy.typing import NDArray
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from . import interfaces as ifc
@@ -44,6 +45,7 @@ __all__ = [
     'Snapshot',
     'ViewSampler',
     'clear_markers',
+    'coordination_errors',
     'formation_markers',
     'robot_colour',
     'sigma_colour',
@@ -236,6 +238,17 @@ def formation_markers(
     text.pose.position.z = 4.0 * style.text_height
     markers.append(text)
     return MarkerArray(markers=markers)
+
+
+def coordination_errors(snapshot: Snapshot) -> Float64MultiArray:
+    """|sigma_ij| [m] of the snapshot's edges, in their order; ``layout.dim[0].label`` names
+    them (``'1-2,2-3'``)."""
+    labels = ','.join(f'{i}-{j}' for i, j in snapshot.edges)
+    msg = Float64MultiArray(data=[snapshot.sigma(i, j) for i, j in snapshot.edges])
+    msg.layout.dim = [
+        MultiArrayDimension(label=labels, size=len(snapshot.edges), stride=len(snapshot.edges))
+    ]
+    return msg
 
 
 def clear_markers() -> MarkerArray:

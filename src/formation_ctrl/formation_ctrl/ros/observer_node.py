@@ -7,7 +7,8 @@ publishers never wait for it and a backlog is never kept for it), so it cannot s
 every robot's pose and error, once per viewer tick of ``rate`` Hz of sim time) and
 :func:`~formation_ctrl.ros.markers.formation_markers` what: robots, desired positions, the
 virtual centre, the communication graph's edges coloured by |sigma_ij| and trails of
-``trail_length`` s, on ``markers``; V (the sum of the robots' shares) on ``lyapunov``.
+``trail_length`` s, on ``markers``; V (the sum of the robots' shares) on ``lyapunov`` and the
+edges' |sigma_ij| on ``coordination_errors`` (plottable).
 """
 
 from __future__ import annotations
@@ -16,16 +17,23 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from nav_msgs.msg import Odometry
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from formation_ctrl.core.controller_core import yaw_from_quaternion
+from formation_ctrl.core.errors import ParameterError
 from formation_ctrl.core.scenario import load_scenario
 from formation_msgs.msg import ControllerStatus, TrackingError, VirtualCenter
 
 from . import interfaces as ifc
 from .convert import stamp_ns
-from .markers import MarkerStyle, ViewSampler, clear_markers, formation_markers
+from .markers import (
+    MarkerStyle,
+    ViewSampler,
+    clear_markers,
+    coordination_errors,
+    formation_markers,
+)
 from .params import DIGEST_HELP, SCENARIO_HINT, Param, load_parameters, required
 from .qos import profile
 from .runner import StackNode, main_for
@@ -70,9 +78,17 @@ class ObserverNode(StackNode):
             every,
             trail_ticks=max(1, round(p.trail_length * 1e9 / (every * scenario.period_ns))),
         )
-        self.style = MarkerStyle(sigma_good=p.sigma_good, sigma_bad=min(p.sigma_bad, 1e9))
+        if not p.sigma_good < p.sigma_bad:
+            raise ParameterError(
+                f'parameters sigma_good ({p.sigma_good:g}) and sigma_bad ({p.sigma_bad:g}): '
+                'sigma_good must be below sigma_bad'
+            )
+        self.style = MarkerStyle(sigma_good=p.sigma_good, sigma_bad=p.sigma_bad)
         self.markers = self.create_publisher(MarkerArray, ifc.MARKERS.name, profile(ifc.MARKERS))
         self.lyapunov = self.create_publisher(Float64, ifc.LYAPUNOV.name, profile(ifc.LYAPUNOV))
+        self.sigma = self.create_publisher(
+            Float64MultiArray, ifc.COORDINATION_ERRORS.name, profile(ifc.COORDINATION_ERRORS)
+        )
         self.last_lyapunov_step = -1
         listen = profile(ifc.VIEWER_QOS)
         for i in scenario.robot_ids:
@@ -121,6 +137,8 @@ class ObserverNode(StackNode):
         if snapshot is None:
             return
         self.markers.publish(formation_markers(snapshot, self.style))
+        if snapshot.edges:
+            self.sigma.publish(coordination_errors(snapshot))
         newest = self.sampler.lyapunov()
         if newest is not None and newest[0] > self.last_lyapunov_step:
             self.last_lyapunov_step = newest[0]
