@@ -631,3 +631,63 @@ def test_real_time_observations_between_grid_times_keep_the_desired_heading_cont
     steps = np.diff(thetas)
     assert np.max(np.abs(steps)) < 0.05  # 60 s of a formation turning against its path
     assert thetas[-1] - thetas[0] == pytest.approx(-0.13 * 59.99 + 0.0, abs=0.2)
+
+
+# --- the scenario's law and limits -----------------------------------------------------------
+
+REALISTIC = (
+    'kobuki_tracking_connected_bounded',
+    'kobuki_tracking_connected_clipped',
+    'kobuki_coordination_connected_bounded',
+    'kobuki_coordination_connected_clipped',
+    'turtlebot_hexagon_bounded',
+    'turtlebot_hexagon_clipped',
+)
+
+
+@pytest.mark.parametrize('name', REALISTIC)
+def test_a_config_carries_the_robots_law_and_limits_from_the_scenario(name: str) -> None:
+    sc = _scenario(name)
+    for r in sc.robots:
+        config = ControllerConfig.from_scenario(sc, r.id)
+        assert config.law == r.law
+        assert config.limits == r.limits
+
+
+def test_an_operators_limits_tighten_the_robots_bound_by_bound() -> None:
+    sc = _scenario('turtlebot_hexagon_clipped')
+    config = ControllerConfig.from_scenario(sc, 2, limits=Limits(v_max=0.1, omega_max=5.0))
+    assert (config.limits.v_max, config.limits.omega_max) == (0.1, 2.84)
+    assert config.limits.wheels == sc.robot(2).limits.wheels
+
+
+@pytest.mark.parametrize('name', REALISTIC)
+@pytest.mark.parametrize('seed', [None, 21, 22, 23])
+def test_with_a_law_and_limits_every_command_is_the_reference_simulators_bit_for_bit(
+    name: str, seed: int | None
+) -> None:
+    sc, k, t, poses = _state(name, None, seed)
+    _errors, _heading, inputs, law_inputs, saturated = _Law(sc)(t, poses)
+    controllers, samples = _observe_all(sc, k, t, poses)
+    commands = _commands(sc, controllers, samples)
+    for col, rid in enumerate(sc.robot_ids):
+        command = commands[rid]
+        assert (command.v, command.omega) == tuple(inputs[:, col])
+        assert (command.v_law, command.omega_law) == tuple(law_inputs[:, col])
+        assert command.saturated is bool(saturated[col])
+        assert sc.robot(rid).limits.contains(command.v, command.omega)
+
+
+@pytest.mark.parametrize(
+    'name', ['kobuki_tracking_connected_clipped', 'turtlebot_hexagon_clipped']
+)
+def test_the_clipped_paper_law_saturates_at_the_start_and_the_bounded_twin_never(
+    name: str,
+) -> None:
+    twin = name.replace('clipped', 'bounded')
+    for scenario_name, expect in ((name, True), (twin, False)):
+        sc = _scenario(scenario_name)
+        _k, _t, poses = 0, 0.0, np.stack([r.initial_pose for r in sc.robots], axis=1)
+        controllers, samples = _observe_all(sc, 0, 0.0, poses)
+        flags = [c.saturated for c in _commands(sc, controllers, samples).values()]
+        assert any(flags) is expect

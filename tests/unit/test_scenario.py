@@ -816,3 +816,217 @@ def test_the_period_bound_equals_evaluating_the_spectrum_at_every_control_step(n
     assert analysis.limit == pytest.approx(exact, rel=1e-4)
     assert analysis.rho == pytest.approx(float(size.max()), rel=1e-4)
     assert analysis.checkpoints < sc.step_count / 100  # far fewer spectra than steps
+
+
+# --- robot limits and the control law ------------------------------------------------------------
+
+BOUNDED_IV_A = 'kobuki_tracking_connected_bounded'
+
+
+@pytest.fixture
+def kobuki_mapping() -> dict[str, Any]:
+    """IV-A with Kobuki-class limits and the bounded law, shortened to 20 s."""
+    data = paper_mapping(BOUNDED_IV_A)
+    data['duration'] = 20.0
+    data['perturbations'] = []
+    return data
+
+
+def test_limits_are_fleet_wide_and_per_robot_key_by_key(kobuki_mapping: dict) -> None:
+    kobuki_mapping['robots'][1]['limits'] = {'v_max': 0.68}
+    kobuki_mapping['robots'][2]['limits'] = {
+        'wheels': {'radius': 0.035, 'track_width': '0.23', 'max_speed': 25}
+    }
+    sc = parse_scenario(kobuki_mapping, SOURCE)
+    first, second, third = sc.limits
+    assert (first.v_max, first.omega_max, first.wheels) == (0.7, math.pi, None)
+    assert (second.v_max, second.omega_max) == (0.68, math.pi)
+    assert third.wheels is not None and third.wheels.bound == pytest.approx(0.035 * 25)
+    assert (third.v_max, third.omega_max) == (0.7, math.pi)
+    assert sc.fleet_limits().limits == sc.limits
+
+
+def test_without_limits_or_a_law_a_scenario_runs_the_unlimited_paper_law(
+    tracking_mapping: dict,
+) -> None:
+    sc = parse_scenario(tracking_mapping, SOURCE)
+    assert sc.control_law == 'paper'
+    assert all(not lim.active for lim in sc.limits)
+    assert all(r.law.kind == 'paper' for r in sc.robots)
+    assert sc.a_priori_bounds(1) is None
+
+
+def test_the_bounded_law_takes_its_margin_from_the_law_or_the_robot(kobuki_mapping: dict) -> None:
+    kobuki_mapping['robots'][2]['gains']['a'] = 0.1
+    sc = parse_scenario(kobuki_mapping, SOURCE)
+    assert sc.control_law == 'bounded'
+    assert [r.law.a for r in sc.robots] == [0.25, 0.25, 0.1]
+    bounds = sc.a_priori_bounds(3)
+    assert bounds is not None and bounds.v == pytest.approx(0.3445 + 0.1, abs=1e-3)
+
+
+def test_the_bounded_law_may_be_named_alone_with_margins_per_robot(kobuki_mapping: dict) -> None:
+    kobuki_mapping['control_law'] = 'bounded'
+    for r in kobuki_mapping['robots']:
+        r['gains']['a'] = 0.2
+    assert [r.law.a for r in parse_scenario(kobuki_mapping, SOURCE).robots] == [0.2] * 3
+
+
+LIMIT_INVALID: list[tuple[str, Mutation, str]] = [
+    ('unknown limit key', _set('limits.v_min', 1.0), r'limits\.v_min: unknown key'),
+    ('zero speed limit', _set('limits.v_max', 0), r'limits\.v_max: must be > 0 \(got 0\)'),
+    ('negative turn limit', _set('limits.omega_max', -1.0), r'limits\.omega_max: must be > 0'),
+    ('limit not a number', _set('limits.v_max', [1]), r'limits\.v_max: expected a number'),
+    (
+        'limit varying in time',
+        _set('limits.v_max', '0.7 + 0.1*t'),
+        r'limits\.v_max: expected a number or a constant expression',
+    ),
+    ('huge limit', _set('limits.v_max', 1e7), r'limits\.v_max: must be <= 1e\+06'),
+    ('limits not a mapping', _set('limits', 0.7), r'limits: expected a mapping \(got 0\.7\)'),
+    (
+        'wheels incomplete',
+        _set('limits.wheels', {'radius': 0.03, 'track_width': 0.2}),
+        r'limits\.wheels\.max_speed: missing required key',
+    ),
+    (
+        'wheel radius zero',
+        _set('robots[1].limits', {'wheels': {'radius': 0, 'track_width': 0.2, 'max_speed': 9}}),
+        r'robots\[1\]\.limits\.wheels\.radius: must be > 0',
+    ),
+    (
+        'unknown robot limit key',
+        _set('robots[0].limits', {'speed': 1}),
+        r'robots\[0\]\.limits\.speed: unknown key',
+    ),
+    ('unknown law', _set('control_law', 'pid'), r'control_law: expected one of paper, bounded'),
+    (
+        'unknown law type',
+        _set('control_law', {'type': 'pid', 'a': 0.1}),
+        r'control_law\.type: expected one of paper, bounded \(got \'pid\'\)',
+    ),
+    ('law without type', _set('control_law', {'a': 0.1}), r'control_law\.type: missing'),
+    ('unknown law key', _set('control_law.k', 1.0), r'control_law\.k: unknown key'),
+    ('margin zero', _set('control_law.a', 0.0), r'control_law\.a: must be > 0'),
+    (
+        'margin for the paper law',
+        _set('control_law', {'type': 'paper', 'a': 0.1}),
+        r'control_law\.a: a speed margin is a parameter of the bounded law only',
+    ),
+    (
+        'robot margin for the paper law',
+        _all(_set('control_law', 'paper'), _set('robots[0].gains.a', 0.1)),
+        r'robots\[0\]\.gains\.a: a speed margin is a parameter of the bounded law only',
+    ),
+    (
+        'bounded law without a margin',
+        _set('control_law', 'bounded'),
+        r'robots\[0\]\.gains\.a: the bounded law needs a speed margin a \[m/s\]',
+    ),
+    (
+        'anisotropic tracking gains',
+        _set('robots[1].gains.c_ye', 3.0),
+        r'robots\[1\]\.gains: the bounded law needs isotropic tracking gains c_xe = c_ye \(k_i\), '
+        r'got c_xe = 2, c_ye = 3',
+    ),
+    (
+        'anisotropic coupling gains',
+        _set('edges[1].c_y', 1.0),
+        r'edges\[1\]: the bounded law needs isotropic coupling gains c_x = c_y \(k_ij\), got '
+        r'c_x = 1\.5, c_y = 1',
+    ),
+    (
+        'speed bound over the limit',
+        _set('control_law.a', 0.3),
+        r'robots\[0\] \(id 1\): bounded law: the a-priori bound \|v\| <= max_t \|v\^d\| \+ a = '
+        r'0\.4144 \+ 0\.3 = 0\.7144 m/s exceeds v_max = 0\.7 m/s by 0\.0144 \(lower a',
+    ),
+    (
+        'turn bound over the limit',
+        _set('edges[1]', {'between': [2, 3], 'c_x': 3.0, 'c_y': 3.0}),
+        r'robots\[1\] \(id 2\): bounded law: the a-priori bound \|omega\| <= max_t \(\|omega\^d\| '
+        r'\+ M \|v\^d\|\) \+ c_theta = .* = 3\.\d+ rad/s \(M = k_i \+ sum_j k_ij = 6\.5 m/s\) '
+        r'exceeds omega_max = 3\.14159 rad/s by 0\.\d+ \(lower the gains',
+    ),
+    (
+        'wheel bound over the limit',
+        _set('limits.wheels', {'radius': 0.035, 'track_width': 0.23, 'max_speed': 25}),
+        r'robots\[0\] \(id 1\): bounded law: the a-priori bound \|v\| \+ \(b/2\)\|omega\| <= '
+        r'0\.9036 m/s \(M = k_i \+ sum_j k_ij = 3\.5 m/s, b/2 = 0\.115 m\) exceeds the wheel '
+        r'limit r w_max = 0\.875 m/s by 0\.0286',
+    ),
+    (
+        'desired speed over the limit',
+        _set('robots[0].limits', {'v_max': 0.4}),
+        r'robots\[0\] \(id 1\): desired speed v\^d = 0\.4\d* m/s at t = [\d.]+ s exceeds the '
+        r"robot's v_max = 0\.4 m/s by [\d.e-]+ m/s: no law can follow this trajectory",
+    ),
+    (
+        'desired turn rate over the limit',
+        _set('robots[2].limits', {'omega_max': 0.1}),
+        r'robots\[2\] \(id 3\): desired turn rate \|omega\^d\| = 0\.1\d* rad/s at t = 0 s exceeds '
+        r"the robot's omega_max = 0\.1 rad/s",
+    ),
+    (
+        'desired wheel speeds over the limit',
+        _set(
+            'robots[1].limits', {'wheels': {'radius': 0.02, 'track_width': 0.2, 'max_speed': 20}}
+        ),
+        r'robots\[1\] \(id 2\): \|v\^d\| \+ \(b/2\)\|omega\^d\| \(b/2 = 0\.1 m\) = 0\.4\d* m/s at '
+        r"t = [\d.]+ s exceeds the robot's wheel limit r w_max = 0\.4 m/s",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ('mutate', 'match'), [c[1:] for c in LIMIT_INVALID], ids=[c[0] for c in LIMIT_INVALID]
+)
+def test_every_invalid_limit_or_law_is_a_scenario_error_naming_the_key(
+    kobuki_mapping: dict, mutate: Mutation, match: str
+) -> None:
+    mutate(kobuki_mapping)
+    with pytest.raises(ScenarioError, match=re.escape(SOURCE) + ': ' + match):
+        parse_scenario(kobuki_mapping, SOURCE)
+
+
+def test_the_desired_inputs_are_checked_against_the_limits_for_the_paper_law_too(
+    tracking_mapping: dict,
+) -> None:
+    tracking_mapping['limits'] = {'v_max': 0.35}
+    with pytest.raises(ScenarioError, match=r"desired speed v\^d = .* exceeds the robot's v_max"):
+        parse_scenario(tracking_mapping, SOURCE)
+    tracking_mapping['limits'] = {'v_max': 0.7, 'omega_max': 'pi'}
+    sc = parse_scenario(tracking_mapping, SOURCE)  # the paper's gains: clipped, not refused
+    assert sc.limits[0].v_max == 0.7 and sc.control_law == 'paper'
+
+
+def test_the_bounded_laws_linearisation_gives_the_same_period_bound_as_the_paper_law(
+    kobuki_mapping: dict,
+) -> None:
+    bounded = parse_scenario(kobuki_mapping, SOURCE)
+    kobuki_mapping['control_law'] = 'paper'
+    paper = parse_scenario(kobuki_mapping, SOURCE)
+    assert max_stable_period(bounded) == max_stable_period(paper)
+    assert 0.02 < max_stable_period(bounded)
+
+
+@pytest.mark.parametrize(
+    'name',
+    [
+        'kobuki_tracking_connected_bounded',
+        'kobuki_tracking_connected_clipped',
+        'kobuki_coordination_connected_bounded',
+        'kobuki_coordination_connected_clipped',
+        'turtlebot_hexagon_bounded',
+        'turtlebot_hexagon_clipped',
+    ],
+)
+def test_the_realistic_scenarios_load_with_their_limits_and_law(name: str) -> None:
+    sc = load_scenario(CONFIG / f'{name}.yaml')
+    assert sc.control_law == ('bounded' if name.endswith('bounded') else 'paper')
+    assert all(lim.active for lim in sc.limits)
+    assert 20.0 <= sc.control_rate <= 50.0
+    assert sc.warnings == ()
+    for r in sc.robots:
+        v_d = sc.sample_desired(r.id, sc.validation_times()).v
+        assert np.max(v_d) < 0.7 * r.limits.speed_bound  # well inside the limit
