@@ -264,7 +264,7 @@ def test_a_limit_that_is_not_positive_is_rejected_with_the_field_named(
     with pytest.raises(
         FormationError, match=re.escape(f'Limits.{field} must be > 0, got {value!r}')
     ):
-        Limits(**{field: value})
+        Limits(v_max=value) if field == 'v_max' else Limits(omega_max=value)
 
 
 @pytest.mark.parametrize(

@@ -32,7 +32,7 @@ def _commands(seed: int, count: int = 400) -> np.ndarray:
 @pytest.mark.parametrize('value', [0.0, -1.0, math.nan, -math.inf])
 def test_a_limit_that_is_not_positive_is_refused_with_its_name(field: str, value: float) -> None:
     with pytest.raises(FormationError, match=re.escape(f'Limits.{field} must be > 0')):
-        Limits(**{field: value})
+        Limits(v_max=value) if field == 'v_max' else Limits(omega_max=value)
 
 
 @pytest.mark.parametrize('field', ['radius', 'track_width', 'max_speed'])
