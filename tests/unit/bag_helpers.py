@@ -1,26 +1,43 @@
-"""Bags without ROS for the unit tests: messages serialized with rosbags, small bags.
+"""Bags without ROS for the unit and fuzz tests: messages serialized with rosbags, small bags.
 
 Messages are built and serialized with rosbags' typestore (no rclpy) from the .msg files of
-formation_msgs and the standard Jazzy types.
+formation_msgs, the standard Jazzy types, and any type the recorder finds (MessageTypes).
 """
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.stream_reader import StreamReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
 
-from formation_ctrl.recording.types import MessageTypes
+from formation_ctrl.recording.reader import BagMessage
+from formation_ctrl.recording.types import MessageTypes, stamp_ns
 from formation_ctrl.recording.writer import BagWriter
-from formation_ctrl.ros.interfaces import LATEST, STACK
+from formation_ctrl.ros.interfaces import LATEST, STACK, stack_topic_table
 
 ROOT = Path(__file__).resolve().parents[2]
 MSG_DIR = ROOT / 'src' / 'formation_msgs' / 'msg'
-_DTYPES = {'float64': np.float64, 'float32': np.float32, 'uint8': np.uint8, 'int32': np.int32}
+_DTYPES = {
+    'bool': np.bool_,
+    'byte': np.uint8,
+    'char': np.uint8,
+    'float32': np.float32,
+    'float64': np.float64,
+    'int8': np.int8,
+    'int16': np.int16,
+    'int32': np.int32,
+    'int64': np.int64,
+    'uint8': np.uint8,
+    'uint16': np.uint16,
+    'uint32': np.uint32,
+    'uint64': np.uint64,
+}
 
 
 def typestore() -> Any:
@@ -156,3 +173,83 @@ def killed_bag(path: Path, steps: int, flush_every: int) -> BagWriter:
         if k % flush_every == flush_every - 1:
             writer.flush()
     return writer
+
+
+def ensure(type_name: str) -> None:
+    """Make ``type_name`` known to :data:`STORE` (from the definition the recorder finds)."""
+    if type_name not in STORE.fielddefs:
+        definition = MessageTypes().definition(type_name)
+        types = get_types_from_msg(definition, type_name)
+        STORE.register({k: v for k, v in types.items() if k not in STORE.fielddefs})
+
+
+def _value(base: str, k: int, n: int) -> Any:
+    if base in ('string', 'wstring'):
+        return f'v{k}.{n}'
+    if base == 'bool':
+        return (k + n) % 2 == 1
+    if base.startswith('float'):
+        return k * 0.25 + n * 0.125 - 3.0
+    return (k * 7 + n) % 100
+
+
+def sample(type_name: str, k: int, n: int = 0) -> Any:
+    """A message of ``type_name`` whose every field depends on ``k`` (headers stamped at
+    ``k`` * 5 ms), so that two samples differ wherever a byte could be misread."""
+    ensure(type_name)
+    if type_name == 'builtin_interfaces/msg/Time':
+        t_ns = k * 5_000_000
+        return build(type_name, sec=t_ns // 10**9, nanosec=t_ns % 10**9)
+    kwargs: dict[str, Any] = {}
+    for m, (name, (kind, arg)) in enumerate(STORE.fielddefs[type_name][1]):
+        if kind == Nodetype.NAME:
+            kwargs[name] = sample(arg, k, n + m)
+        elif kind == Nodetype.BASE:
+            kwargs[name] = _value(arg[0], k, n + m)
+        else:
+            (inner, inner_arg), count = arg
+            size = count if kind == Nodetype.ARRAY else (k + m) % 3
+            if inner == Nodetype.NAME:
+                kwargs[name] = [sample(inner_arg, k, n + m + j) for j in range(size)]
+            elif inner_arg[0] in ('string', 'wstring'):
+                kwargs[name] = [_value('string', k, n + m + j) for j in range(size)]
+            else:
+                values = [_value(inner_arg[0], k, n + m + j) for j in range(size)]
+                kwargs[name] = np.array(values, dtype=_DTYPES[inner_arg[0]])
+    return STORE.types[type_name](**kwargs)
+
+
+#: The robots of :func:`stack_bag`.
+ROBOTS = (1, 2, 3)
+
+
+def stack_bag(path: Path, steps: int, **kwargs: Any) -> list[BagMessage]:
+    """A bag of every topic of the stack's table (robots 1..3): ``steps`` samples each, filed
+    at their stamp (or t_k = k * 5 ms); returns the messages in log-time, then write order."""
+    table = stack_topic_table(ROBOTS)
+    types = MessageTypes()
+    written: list[BagMessage] = []
+    with BagWriter(path, types, {'scenario_name': 'fuzz', 'note': 'ü'}, **kwargs) as writer:
+        for topic, spec in table.items():
+            writer.add_topic(topic, spec.type_name, [spec.qos])
+        for k in range(steps):
+            for topic, spec in table.items():
+                data = cdr(sample(spec.type_name, k), spec.type_name)
+                stamped = types.has_stamp(spec.type_name)
+                log_time = stamp_ns(data) if stamped else k * 5_000_000
+                writer.write(topic, data, log_time, 1000 + k)
+                written.append(BagMessage(topic, spec.type_name, log_time, 1000 + k, data))
+    return sorted(written, key=lambda m: m.log_time)
+
+
+def record_spans(data: bytes) -> list[tuple[str, int, int]]:
+    """``(kind, start, end)`` of every record of a complete MCAP file, chunks not opened;
+    the magic at either end as kind ``Magic``."""
+    spans = [('Magic', 0, 8)]
+    stream = io.BytesIO(data)
+    pos = 8
+    for record in StreamReader(stream, skip_magic=False, emit_chunks=True).records:
+        spans.append((type(record).__name__, pos, stream.tell()))
+        pos = stream.tell()
+    spans.append(('Magic', len(data) - 8, len(data)))
+    return spans

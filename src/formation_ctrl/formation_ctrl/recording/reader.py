@@ -1,14 +1,21 @@
 """Reading a complete bag: its summary, its messages in log-time order, decoded (no rclpy).
 
-A thin layer over the ``mcap`` library's seeking reader (indexes, summary, log-time order with
-ties in write order) and rosbags' typestore (messages decoded with the definitions stored in
-the bag). A bag whose writer was killed has no footer: every function here then raises
-:class:`~formation_ctrl.recording.errors.BagError` saying "run scripts/bag_repair.sh".
+Every read is verified by :mod:`.mcap_file`: the data-section and summary CRCs when the bag is
+opened, each chunk's CRC when its messages are read, so a damaged byte anywhere a message
+depends on raises :class:`~formation_ctrl.recording.errors.BagError` naming the file and the
+chunk (number and byte offset), never a traceback and never a changed or missing message. A
+summary that is damaged while the data section is proven intact is rebuilt in memory, and
+:attr:`BagInfo.notes` says so (``scripts/bag_repair.sh --force`` rewrites the file).
+
+metadata.yaml is read strictly (UTF-8, YAML, the rosbag2 shape) and must agree with the MCAP
+file: message counts per topic with the MCAP summary, custom data with the ``formation_ctrl``
+record, and both with the MCAP ``rosbag2`` record; a damaged or stale metadata.yaml is a
+:class:`BagError` naming it. A bag whose writer was killed has no footer: every function here
+then raises a :class:`BagError` saying "run scripts/bag_repair.sh".
 """
 
 from __future__ import annotations
 
-import os
 import struct
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -16,32 +23,35 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.reader import FOOTER_SIZE, SeekingReader
-from mcap.records import Footer
-from mcap.stream_reader import MAGIC_SIZE, StreamReader
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from formation_ctrl.core.errors import shorten
 from formation_ctrl.recording.errors import BagError
+from formation_ctrl.recording.mcap_file import McapIndex, is_complete, iter_messages, load_index
 from formation_ctrl.recording.qos_spec import parse_qos_profiles
-from formation_ctrl.recording.writer import METADATA_RECORD
+from formation_ctrl.recording.writer import METADATA_RECORD, ROSBAG2_RECORD, check_custom_record
 from formation_ctrl.ros.interfaces import QosSpec
 
 __all__ = [
-    'READ_ERRORS',
     'BagInfo',
     'BagMessage',
     'BagTopic',
     'MessageDecoder',
+    'check_bag_metadata',
     'find_mcap',
     'is_complete',
+    'load_metadata_yaml',
     'open_bag',
+    'parse_serialized_metadata',
     'read_messages',
 ]
 
-#: What the mcap library raises on a truncated or corrupt file.
-READ_ERRORS = (McapError, ValueError, struct.error, RuntimeError, EOFError)
+#: Largest metadata.yaml read [bytes] (a recorder's is a few kB plus the scenario text).
+MAX_METADATA = 16 << 20
+#: Custom-data key only metadata.yaml of a bag repaired by an older version carries.
+_REPAIRED = 'repaired'
 
 
 class BagMessage(NamedTuple):
@@ -67,7 +77,11 @@ class BagTopic:
 
 @dataclass(frozen=True)
 class BagInfo:
-    """What a complete bag holds. ``start_ns``/``end_ns``: first and last log time [ns]."""
+    """What a complete bag holds. ``start_ns``/``end_ns``: first and last log time [ns].
+
+    ``notes``: what the checks found worth saying (a summary rebuilt, CRCs another writer did
+    not compute); ``index``: the verified MCAP index :func:`read_messages` reads through.
+    """
 
     path: Path
     mcap_path: Path
@@ -77,6 +91,93 @@ class BagInfo:
     end_ns: int
     message_count: int
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    index: McapIndex | None = field(default=None, repr=False, compare=False)
+
+
+def _keyed(where: str, key: str, problem: str) -> BagError:
+    return BagError(f'{where}: {key} {problem}')
+
+
+def _is_count(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def check_bag_metadata(info: object, where: str) -> dict[str, Any]:
+    """``info`` if it has the rosbag2 bag-metadata shape this package reads, else a
+    :class:`BagError` naming ``where`` and the key (the mapping inside metadata.yaml's
+    ``rosbag2_bagfile_information``, or the MCAP ``rosbag2`` record)."""
+    if not isinstance(info, dict):
+        raise BagError(f'{where}: the bag metadata is not a mapping but {shorten(info)}')
+    paths = info.get('relative_file_paths')
+    if not isinstance(paths, list) or not paths or not all(isinstance(p, str) for p in paths):
+        raise _keyed(
+            where, 'relative_file_paths', f'is not a list of file names: {shorten(paths)}'
+        )
+    if not _is_count(info.get('message_count')):
+        raise _keyed(
+            where, 'message_count', f'is not a count: {shorten(info.get("message_count"))}'
+        )
+    topics = info.get('topics_with_message_count', [])
+    if not isinstance(topics, list):
+        raise _keyed(where, 'topics_with_message_count', 'is not a list')
+    for n, entry in enumerate(topics):
+        key = f'topics_with_message_count[{n}]'
+        meta = entry.get('topic_metadata') if isinstance(entry, dict) else None
+        if not isinstance(meta, dict):
+            raise _keyed(where, key, f'has no topic_metadata mapping: {shorten(entry)}')
+        for name in ('name', 'type'):
+            if not isinstance(meta.get(name), str):
+                raise _keyed(where, f'{key}.topic_metadata.{name}', 'is not a string')
+        if not _is_count(entry.get('message_count')):
+            raise _keyed(where, f'{key}.message_count', 'is not a count')
+    custom = info.get('custom_data')
+    if custom is not None and not (
+        isinstance(custom, dict)
+        and all(isinstance(k, str) and isinstance(v, str) for k, v in custom.items())
+    ):
+        raise _keyed(where, 'custom_data', 'is not a mapping of strings to strings')
+    return info
+
+
+def _parse_yaml(text: str, where: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise BagError(f'{where}: not valid YAML: {shorten(str(exc), 200)}') from None
+
+
+def load_metadata_yaml(path: Path) -> dict[str, Any]:
+    """The bag metadata of a metadata.yaml (the mapping under ``rosbag2_bagfile_information``).
+
+    Raises :class:`BagError` naming the file if it cannot be read, is not UTF-8 or YAML, or
+    does not have the rosbag2 shape.
+    """
+    try:
+        with open(path, 'rb') as f:
+            raw = f.read(MAX_METADATA + 1)
+    except OSError as exc:
+        raise BagError(f'{path}: cannot read: {exc}') from exc
+    if len(raw) > MAX_METADATA:
+        raise BagError(f'{path}: larger than {MAX_METADATA} bytes: not a bag metadata file')
+    try:
+        text = raw.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise BagError(f'{path}: not UTF-8 (byte {exc.start}): damaged?') from None
+    doc = _parse_yaml(text, str(path))
+    if not isinstance(doc, dict) or 'rosbag2_bagfile_information' not in doc:
+        raise BagError(f'{path}: no rosbag2_bagfile_information mapping: not rosbag2 metadata')
+    return check_bag_metadata(doc['rosbag2_bagfile_information'], str(path))
+
+
+def parse_serialized_metadata(text: str, where: str) -> dict[str, Any]:
+    """The bag metadata of an MCAP ``rosbag2`` record's ``serialized_metadata``: the mapping
+    itself, as rosbag2 writes it (older bags of this package wrapped it in
+    ``rosbag2_bagfile_information:``, which is accepted)."""
+    doc = _parse_yaml(text, where)
+    if isinstance(doc, dict) and 'version' not in doc and 'rosbag2_bagfile_information' in doc:
+        doc = doc['rosbag2_bagfile_information']
+    return check_bag_metadata(doc, where)
 
 
 def find_mcap(path: Path) -> Path:
@@ -89,11 +190,7 @@ def find_mcap(path: Path) -> Path:
         raise BagError(f'no bag at {path}: neither a directory nor an MCAP file')
     meta = path / 'metadata.yaml'
     if meta.is_file():
-        try:
-            info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
-            names = info['relative_file_paths']
-        except (yaml.YAMLError, KeyError, TypeError) as exc:
-            raise BagError(f'{meta} is not rosbag2 metadata: {exc}') from exc
+        names = load_metadata_yaml(meta)['relative_file_paths']
         if len(names) != 1:
             raise BagError(f'{meta} lists {len(names)} storage files; only one is supported')
         return path / Path(names[0]).name
@@ -103,74 +200,115 @@ def find_mcap(path: Path) -> Path:
     return candidates[0]
 
 
-def is_complete(mcap_path: Path) -> bool:
-    """True if the MCAP file ends with a footer record and the closing magic.
-
-    The footer check of ``SeekingReader.get_summary``, with the library's record sizes; the
-    library's stream reader checks the magic after the footer.
-    """
-    with open(mcap_path, 'rb') as f:
-        if f.seek(0, os.SEEK_END) < 2 * MAGIC_SIZE + FOOTER_SIZE:
-            return False
-        f.seek(-(FOOTER_SIZE + MAGIC_SIZE), os.SEEK_END)
-        records = StreamReader(f, skip_magic=True).records
-        try:
-            if not isinstance(next(records), Footer):
-                return False
-            next(records, None)  # the stream reader reads the closing magic after a footer
-        except (*READ_ERRORS, StopIteration):
-            return False
-    return True
-
-
 def _not_closed(path: Path) -> BagError:
     return BagError(
         f'bag {path} was not closed cleanly (recorder killed?): run scripts/bag_repair.sh {path}'
     )
 
 
+class _Counts(NamedTuple):
+    """What metadata.yaml, the rosbag2 record and the MCAP summary must agree on."""
+
+    message_count: int
+    topics: Mapping[str, int]
+
+
+def _counts_of(info: Mapping[str, Any]) -> _Counts:
+    topics = {
+        e['topic_metadata']['name']: e['message_count']
+        for e in info.get('topics_with_message_count', [])
+        if e['message_count']
+    }
+    return _Counts(info['message_count'], topics)
+
+
+def _without_repaired(custom: Mapping[str, str] | None) -> dict[str, str]:
+    return {k: v for k, v in (custom or {}).items() if k != _REPAIRED}
+
+
+def _agree(label: str, what: str, found: object, expected: object, source: str) -> None:
+    if found != expected:
+        raise BagError(
+            f'{label}: {what} disagrees with {source} ({shorten(found, 200)} != '
+            f'{shorten(expected, 200)}): damaged or stale; scripts/bag_repair.sh --force '
+            'rewrites the bag from its MCAP file'
+        )
+
+
+def _cross_check(
+    label: str,
+    index: McapIndex,
+    sources: Mapping[str, Mapping[str, Any]],
+    custom_record: Mapping[str, str] | None,
+) -> None:
+    """Every metadata source agrees with the MCAP summary (counts) and the custom-data record."""
+    by_topic: dict[str, int] = {}
+    for channel_id, count in index.channel_counts.items():
+        channel = index.channels.get(channel_id)
+        if channel is not None and count:
+            by_topic[channel.topic] = by_topic.get(channel.topic, 0) + count
+    summary = _Counts(index.message_count, by_topic)
+    for what, info in sources.items():
+        _agree(
+            label, f'the message counts of {what}', _counts_of(info), summary, 'the MCAP summary'
+        )
+        if custom_record is not None:
+            _agree(
+                label,
+                f'the custom data of {what}',
+                _without_repaired(info.get('custom_data')),
+                _without_repaired(custom_record),
+                f'the MCAP {METADATA_RECORD} record',
+            )
+
+
 def open_bag(path: Path | str) -> BagInfo:
-    """Read the summary of a complete bag (a rosbag2 directory or a bare MCAP file).
+    """Read and verify the summary of a complete bag (a rosbag2 directory or an MCAP file).
 
     Raises :class:`BagError` naming the bag if it is missing, not closed (then suggesting
-    scripts/bag_repair.sh) or not a rosbag2/MCAP bag.
+    scripts/bag_repair.sh), damaged (naming the file and the record) or not a rosbag2/MCAP
+    bag.
     """
     path = Path(path)
     mcap_path = find_mcap(path)
-    bag_dir = mcap_path.parent if path.is_file() else path
+    label = f'bag {path}'
     if not mcap_path.is_file():
-        raise BagError(f'bag {path}: storage file {mcap_path} is missing')
-    if not is_complete(mcap_path) or (path.is_dir() and not (path / 'metadata.yaml').exists()):
+        raise BagError(f'{label}: storage file {mcap_path} is missing')
+    is_dir = path.is_dir()
+    if not is_complete(mcap_path) or (is_dir and not (path / 'metadata.yaml').exists()):
         raise _not_closed(path)
-    metadata: dict[str, Any] = {}
-    if (bag_dir / 'metadata.yaml').is_file() and path.is_dir():
-        metadata = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())[
-            'rosbag2_bagfile_information'
-        ]
-    with open(mcap_path, 'rb') as f:
-        try:
-            reader = SeekingReader(f)
-            summary = reader.get_summary()
-            records = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except READ_ERRORS as exc:
-            raise BagError(f'bag {path}: cannot read {mcap_path}: {exc}') from exc
-    if summary is None or summary.statistics is None:
-        raise BagError(f'bag {path}: {mcap_path} has no summary; run scripts/bag_repair.sh')
-    counts = summary.statistics.channel_message_counts
+    metadata = load_metadata_yaml(path / 'metadata.yaml') if is_dir else {}
+    index = load_index(mcap_path, label)
+    sources: dict[str, Mapping[str, Any]] = {}
+    if metadata:
+        sources[str(path / 'metadata.yaml')] = metadata
+    rosbag2 = index.metadata.get(ROSBAG2_RECORD, {}).get('serialized_metadata')
+    if rosbag2 is not None:
+        where = f'{mcap_path}: MCAP record {ROSBAG2_RECORD}'
+        sources[where] = parse_serialized_metadata(rosbag2, where)
+    custom_record = None
+    if METADATA_RECORD in index.metadata:
+        custom_record = check_custom_record(index.metadata[METADATA_RECORD])
+        if custom_record is None:
+            raise BagError(
+                f'{label}: {mcap_path} is damaged: the MCAP {METADATA_RECORD} record fails its '
+                'CRC; scripts/bag_repair.sh --force rewrites it from metadata.yaml'
+            )
+    _cross_check(label, index, sources, custom_record)
+    described = next(iter(sources.values()), {})
+
     topics: dict[str, BagTopic] = {}
-    for channel in summary.channels.values():
-        schema = summary.schemas.get(channel.schema_id)
-        if schema is None:
-            raise BagError(f'bag {path}: topic {channel.topic} has no schema')
+    for channel in index.channels.values():
+        schema = index.schemas.get(channel.schema_id)
         qos = channel.metadata.get('offered_qos_profiles', '')
         topics[channel.topic] = BagTopic(
             channel.topic,
-            schema.name,
-            counts.get(channel.id, 0),
-            tuple(parse_qos_profiles(qos, f'bag {path}: topic {channel.topic}')),
-            schema.data.decode(),
+            schema.name if schema is not None else '',
+            index.channel_counts.get(channel.id, 0),
+            tuple(parse_qos_profiles(qos, f'{label}: topic {channel.topic}')),
+            schema.data.decode(errors='replace') if schema is not None else '',
         )
-    for entry in metadata.get('topics_with_message_count', []):
+    for entry in described.get('topics_with_message_count', []):
         meta = entry['topic_metadata']
         if meta['name'] not in topics:
             qos = meta.get('offered_qos_profiles', [])
@@ -178,20 +316,26 @@ def open_bag(path: Path | str) -> BagInfo:
                 meta['name'],
                 meta['type'],
                 0,
-                tuple(parse_qos_profiles(qos, f'bag {path}: topic {meta["name"]}')),
+                tuple(parse_qos_profiles(qos, f'{label}: topic {meta["name"]}')),
                 '',
             )
-    custom = dict(metadata.get('custom_data') or records.get(METADATA_RECORD, {}))
-    stats = summary.statistics
+    if custom_record is not None:
+        custom = dict(custom_record)
+    else:
+        custom = dict(described.get('custom_data') or {})
+    if _REPAIRED in (metadata.get('custom_data') or {}):
+        custom[_REPAIRED] = metadata['custom_data'][_REPAIRED]
     return BagInfo(
         path=path,
         mcap_path=mcap_path,
         topics=topics,
         custom_data=custom,
-        start_ns=stats.message_start_time if stats.message_count else 0,
-        end_ns=stats.message_end_time if stats.message_count else 0,
-        message_count=stats.message_count,
+        start_ns=index.start_ns if index.message_count else 0,
+        end_ns=index.end_ns if index.message_count else 0,
+        message_count=index.message_count,
         metadata=metadata,
+        notes=index.notes,
+        index=index,
     )
 
 
@@ -202,33 +346,33 @@ def read_messages(
     end_ns: int | None = None,
 ) -> Iterator[BagMessage]:
     """The messages of a complete bag in log-time order (ties in the order they were written),
-    optionally only ``topics`` and log times in ``[start_ns, end_ns)``."""
+    optionally only ``topics`` and log times in ``[start_ns, end_ns)``.
+
+    Each chunk's CRC is checked as it is read: a damaged chunk raises :class:`BagError` naming
+    it, after the messages before it in log-time order.
+    """
     info = bag if isinstance(bag, BagInfo) else open_bag(bag)
-    wanted = None if topics is None else list(topics)
-    with open(info.mcap_path, 'rb') as f:
-        reader = SeekingReader(f)
-        try:
-            for schema, channel, message in reader.iter_messages(
-                topics=wanted,
-                starting_at=start_ns,
-                ending_before=end_ns,
-                log_time_order=True,
-            ):
-                yield BagMessage(
-                    channel.topic,
-                    schema.name if schema is not None else '',
-                    message.log_time,
-                    message.publish_time,
-                    message.data,
-                )
-        except READ_ERRORS as exc:
-            raise BagError(f'bag {info.path}: cannot read {info.mcap_path}: {exc}') from exc
+    index = info.index or load_index(info.mcap_path, f'bag {info.path}')
+    for channel, message in iter_messages(index, f'bag {info.path}', topics, start_ns, end_ns):
+        schema = index.schemas.get(channel.schema_id)
+        yield BagMessage(
+            channel.topic,
+            schema.name if schema is not None else '',
+            message.log_time,
+            message.publish_time,
+            message.data,
+        )
+
+
+#: What rosbags' CDR deserializer raises on bytes that do not fit the type.
+_DECODE_ERRORS = (SerdeError, struct.error, IndexError, ValueError, KeyError, TypeError)
 
 
 class MessageDecoder:
     """Deserializes the CDR messages of a bag with the definitions stored in the bag."""
 
     def __init__(self, info: BagInfo) -> None:
+        self._path = info.path
         self._store: Typestore = get_typestore(Stores.EMPTY)
         for topic in info.topics.values():
             if not topic.definition or topic.type_name in self._store.fielddefs:
@@ -245,4 +389,10 @@ class MessageDecoder:
 
     def decode(self, data: bytes, type_name: str) -> Any:
         """The message as a rosbags dataclass (field names as in the .msg file)."""
-        return self._store.deserialize_cdr(data, type_name)
+        try:
+            return self._store.deserialize_cdr(data, type_name)
+        except _DECODE_ERRORS as exc:
+            raise BagError(
+                f'bag {self._path}: a {type_name} message of {len(data)} bytes does not decode '
+                f'with the definition stored in the bag: {shorten(str(exc), 200)}'
+            ) from exc

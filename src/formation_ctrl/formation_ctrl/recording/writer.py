@@ -2,10 +2,17 @@
 
 A bag is a rosbag2 directory ``<name>/`` holding ``metadata.yaml`` (rosbag2 format version 9)
 and one MCAP file ``<name>_0.mcap`` (profile ``ros2``; schemas ``ros2msg`` with the full message
-definitions; messages ``cdr``, stored exactly as received), so rosbags, the ``mcap`` CLI and
-library, and Foxglove open it. It also holds ``counts.json`` (messages written per topic);
+definitions; messages ``cdr``, stored exactly as received), so rosbag2, rosbags, the ``mcap`` CLI
+and library, and Foxglove open it. It also holds ``counts.json`` (messages written per topic);
 ``custom_data`` in metadata.yaml and an MCAP metadata record named ``formation_ctrl`` carry the
-scenario text and the code version (the recorder adds ``scenario.yaml``).
+scenario text and the code version (the recorder adds ``scenario.yaml``). At close the MCAP
+metadata record ``rosbag2`` gets ``serialized_metadata``: the bag metadata mapping itself
+(top-level ``version``), as rosbag2's MCAP storage plugin writes it and reads it back before
+playing; metadata.yaml holds the same mapping under ``rosbag2_bagfile_information:``.
+
+Every CRC MCAP offers is computed (chunks, summary, and the data section in the DataEnd
+record), so :mod:`.mcap_file` can verify every byte a message depends on. Chunks are
+uncompressed, or compressed with lz4 or zstd.
 
 The MCAP file is written with ``mcap.writer.Writer`` (rosbags' writer takes no separate
 ``publish_time`` and cannot close a chunk on demand). Crash safety: :meth:`BagWriter.flush`
@@ -21,6 +28,7 @@ from __future__ import annotations
 
 import json
 import os
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,17 +46,57 @@ from formation_ctrl.recording.types import MessageTypes
 from formation_ctrl.ros.interfaces import QosSpec, topic_of
 
 __all__ = [
+    'COMPRESSIONS',
+    'CUSTOM_CRC_KEY',
     'METADATA_RECORD',
+    'ROSBAG2_RECORD',
     'BagWriter',
     'TopicRecord',
+    'bag_metadata',
+    'check_custom_record',
+    'custom_record',
     'metadata_yaml',
+    'new_writer',
+    'serialized_metadata',
     'write_atomically',
     'write_counts',
 ]
 
 #: Name of the MCAP metadata record that holds the bag's custom data.
 METADATA_RECORD = 'formation_ctrl'
-_COMPRESSION = {'none': CompressionType.NONE, 'lz4': CompressionType.LZ4}
+#: Name of the MCAP metadata record rosbag2 reads (key ``serialized_metadata``).
+ROSBAG2_RECORD = 'rosbag2'
+#: Key of the ``formation_ctrl`` record holding the CRC-32 of the other entries, so that the
+#: custom data can be trusted without the data-section CRC (after damage, in a repair).
+CUSTOM_CRC_KEY = 'custom_data_crc32'
+
+
+def _custom_crc(custom: Mapping[str, str]) -> str:
+    text = json.dumps(sorted(custom.items()), ensure_ascii=False)
+    return f'{zlib.crc32(text.encode("utf-8", "surrogatepass")):08x}'
+
+
+def custom_record(custom: Mapping[str, str]) -> dict[str, str]:
+    """The ``formation_ctrl`` MCAP record of a bag's custom data: the entries and their CRC."""
+    return {**custom, CUSTOM_CRC_KEY: _custom_crc(custom)}
+
+
+def check_custom_record(record: Mapping[str, str]) -> dict[str, str] | None:
+    """The custom data of a ``formation_ctrl`` record; None if its CRC fails (a record without
+    one, from an older version, is taken as it is)."""
+    custom = {k: v for k, v in record.items() if k != CUSTOM_CRC_KEY}
+    stored = record.get(CUSTOM_CRC_KEY)
+    if stored is not None and stored != _custom_crc(custom):
+        return None
+    return custom
+
+
+#: Chunk compressions: option value -> the mcap library's type.
+COMPRESSIONS = {
+    'none': CompressionType.NONE,
+    'lz4': CompressionType.LZ4,
+    'zstd': CompressionType.ZSTD,
+}
 
 
 @dataclass(frozen=True)
@@ -62,6 +110,17 @@ class TopicRecord:
     type_hash: str
 
 
+def new_writer(out: IO[bytes], compression: str, chunk_size: int = 1 << 20) -> Writer:
+    """An mcap writer that computes every CRC (chunks, summary, data section)."""
+    return Writer(
+        out,
+        chunk_size=chunk_size,
+        compression=COMPRESSIONS[compression],
+        enable_crcs=True,
+        enable_data_crcs=True,
+    )
+
+
 def write_atomically(path: Path, text: str) -> None:
     """Replace ``path`` by ``text`` in one step (a reader never sees half a file)."""
     tmp = path.with_name(path.name + '.tmp')
@@ -69,18 +128,19 @@ def write_atomically(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def metadata_yaml(
+def bag_metadata(
     mcap_name: str,
     topics: Sequence[TopicRecord],
     start_ns: int,
     end_ns: int,
     custom_data: Mapping[str, str],
-) -> str:
-    """The text of metadata.yaml (rosbag2 format version 9) of a bag with one MCAP file."""
+) -> Metadata:
+    """The rosbag2 bag metadata (format version 9) of a bag with one MCAP file, keys in the
+    order rosbag2 writes them."""
     count = sum(t.count for t in topics)
     start = start_ns if count else 0
     duration = end_ns - start_ns if count else 0
-    info: Metadata = {
+    return {
         'version': 9,
         'storage_identifier': 'mcap',
         'duration': {'nanoseconds': duration},
@@ -113,7 +173,17 @@ def metadata_yaml(
         'custom_data': dict(custom_data),
         'ros_distro': 'jazzy',
     }
+
+
+def metadata_yaml(info: Metadata) -> str:
+    """The text of metadata.yaml: the mapping under ``rosbag2_bagfile_information``."""
     return yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False)
+
+
+def serialized_metadata(info: Metadata) -> str:
+    """``serialized_metadata`` of the MCAP ``rosbag2`` record: the mapping itself, unwrapped
+    (rosbag2_storage_mcap's ``update_metadata`` and ``read_metadata``)."""
+    return yaml.safe_dump(info, sort_keys=False)
 
 
 def write_counts(bag_dir: Path, counts: Mapping[str, int], clean: bool) -> Path:
@@ -144,10 +214,11 @@ class BagWriter:
     ``path`` must not exist or be a directory without a bag in it (other files, such as logs,
     are left alone). ``custom_data`` (string -> string) goes to
     metadata.yaml's ``custom_data`` and to the MCAP metadata record ``formation_ctrl``.
-    ``compression`` is ``'none'`` or ``'lz4'`` (per chunk); ``chunk_size`` [bytes] closes a
-    chunk early when it grows past it. Declare topics with :meth:`add_topic`; the MCAP schema
-    and channel of a topic are written with its first message, so :meth:`set_offered_qos` may
-    still refine the QoS until then. As a context manager it closes the bag on leaving.
+    ``compression`` is ``'none'``, ``'lz4'`` or ``'zstd'`` (per chunk); ``chunk_size``
+    [bytes] closes a chunk early when it grows past it. Declare topics with :meth:`add_topic`;
+    the MCAP schema and channel of a topic are written with its first message, so
+    :meth:`set_offered_qos` may still refine the QoS until then. As a context manager it
+    closes the bag on leaving.
     """
 
     def __init__(
@@ -159,9 +230,9 @@ class BagWriter:
         chunk_size: int = 1 << 20,
         library: str = 'formation_ctrl',
     ) -> None:
-        if compression not in _COMPRESSION:
+        if compression not in COMPRESSIONS:
             raise BagError(
-                f'compression {compression!r} is not supported: choose one of {list(_COMPRESSION)}'
+                f'compression {compression!r} is not supported: choose one of {list(COMPRESSIONS)}'
             )
         path = Path(path)
         if path.exists() and (
@@ -174,11 +245,9 @@ class BagWriter:
         self.custom_data = dict(custom_data or {})
         self._types = types
         self._file: IO[bytes] = open(self.mcap_path, 'xb')  # noqa: SIM115 (closed in close())
-        self._writer = Writer(
-            self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
-        )
+        self._writer = new_writer(self._file, compression, chunk_size)
         self._writer.start(profile='ros2', library=library)
-        self._writer.add_metadata(METADATA_RECORD, self.custom_data)
+        self._writer.add_metadata(METADATA_RECORD, custom_record(self.custom_data))
         self._writer.flush()
         self._topics: dict[str, _TopicState] = {}
         self._schemas: dict[str, int] = {}
@@ -271,16 +340,14 @@ class BagWriter:
             TopicRecord(s.name, s.type_name, s.count, s.qos, self._types.type_hash(s.type_name))
             for s in self._topics.values()
         ]
-        metadata = metadata_yaml(
-            self.mcap_path.name,
-            records,
-            self.start_ns or 0,
-            self.end_ns or 0,
-            self.custom_data,
+        info = bag_metadata(
+            self.mcap_path.name, records, self.start_ns or 0, self.end_ns or 0, self.custom_data
         )
-        self._writer.add_metadata('rosbag2', {'serialized_metadata': metadata})
+        self._writer.add_metadata(
+            ROSBAG2_RECORD, {'serialized_metadata': serialized_metadata(info)}
+        )
         self._writer.finish()
         self._file.close()
-        write_atomically(self.path / 'metadata.yaml', metadata)
+        write_atomically(self.path / 'metadata.yaml', metadata_yaml(info))
         write_counts(self.path, self.counts, clean=True)
         return self.counts
