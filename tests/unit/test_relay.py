@@ -57,18 +57,22 @@ def test_excluded_topics_match_a_whole_name(topic: str, result: bool) -> None:
 
 
 LATCHED = QosSpec('reliable', 'transient_local', 'keep_last', 1)
+#: What discovery reports of a LATEST or STACK publisher: no history, no depth.
+DISCOVERED = QosSpec('reliable', 'transient_local', 'system_default', 0)
 
 
 @pytest.mark.parametrize(
     ('offered', 'known', 'expected'),
     [
-        ([ifc.STACK], None, ifc.VIEWER_QOS),  # a deep history: never replayed to the viewer
-        ([ifc.LATEST], None, LATCHED),
-        ([ifc.LATEST, ifc.LATEST], None, LATCHED),
-        ([ifc.LATEST, ifc.TF_QOS], None, ifc.VIEWER_QOS),  # one volatile publisher
-        ([QosSpec('best_effort', 'transient_local', 'keep_last', 1)], None, ifc.VIEWER_QOS),
+        ([DISCOVERED], ifc.STACK, ifc.VIEWER_QOS),  # a deep history: never replayed to us
+        ([DISCOVERED], ifc.LATEST, LATCHED),
+        ([DISCOVERED, DISCOVERED], ifc.LATEST, LATCHED),
+        ([DISCOVERED, QosSpec()], ifc.LATEST, ifc.VIEWER_QOS),  # one volatile publisher
+        ([QosSpec('best_effort', 'transient_local')], ifc.LATEST, ifc.VIEWER_QOS),
         ([], ifc.TF_STATIC.qos, LATCHED),  # no publisher yet: the table's profile
         ([], ifc.TF.qos, ifc.VIEWER_QOS),
+        ([DISCOVERED], None, ifc.VIEWER_QOS),  # unknown depth: maybe deep
+        ([ifc.LATEST], None, LATCHED),  # a depth reported as 1
         ([], None, ifc.VIEWER_QOS),
     ],
 )

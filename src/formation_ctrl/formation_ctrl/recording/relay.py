@@ -5,9 +5,9 @@ of the ROS graph (but :data:`DEFAULT_EXCLUDE`) as a Foxglove channel: CDR messag
 published, with the type's ``ros2msg`` definition as schema (:class:`ChannelSpec`, from
 :class:`~formation_ctrl.recording.types.MessageTypes`, the text a bag stores). Its policies:
 
-* **QoS** (:func:`relay_qos`): a latched topic (every publisher transient local with depth 1,
-  such as /tf_static, /clock, the markers; without publishers yet, what the stack's interface
-  table says) is subscribed reliable and transient local, so a
+* **QoS** (:func:`relay_qos`): a latched topic (kept 1 deep and transient local, such as
+  /tf_static, /clock, the markers: the stack's interface table says which) is subscribed
+  reliable and transient local, so a
   viewer that connects late still gets the last sample; every other topic with
   :data:`~formation_ctrl.ros.interfaces.VIEWER_QOS` (best effort, volatile), so the stack's
   publishers never wait for the viewer nor keep a backlog for it;
@@ -80,17 +80,24 @@ def excluded(topic: str, patterns: Sequence[str] = DEFAULT_EXCLUDE) -> bool:
 
 
 def relay_qos(offered: Sequence[QosSpec], known: QosSpec | None = None) -> QosSpec:
-    """The profile to subscribe with, given what the topic's publishers offer (none yet: what
-    the stack's table says its publishers will offer, ``known``)."""
-    if not offered and known is not None:
-        offered = [known]
-    latched = bool(offered) and all(
-        s.durability == 'transient_local' and s.history == 'keep_last' and s.depth <= 1
-        for s in offered
+    """The profile to subscribe with, given what the topic's publishers offer and, for a topic
+    of the stack's table, the profile the table gives it (``known``).
+
+    Discovery reports reliability and durability but not the history depth, so whether a
+    topic is latched (kept 1 deep) is the table's to say; a topic it does not know counts as
+    latched only if the depth it reports is 1.
+    """
+    shape = [known] if known is not None else list(offered)
+    publishers = list(offered) or shape
+    latched = (
+        bool(shape)
+        and all(s.history == 'keep_last' and 0 < s.depth <= 1 for s in shape)
+        and all(
+            s.durability == 'transient_local' and s.reliability == 'reliable'
+            for s in (*publishers, *shape)
+        )
     )
-    if latched and all(s.reliability == 'reliable' for s in offered):
-        return QosSpec('reliable', 'transient_local', 'keep_last', 1)
-    return VIEWER_QOS
+    return QosSpec('reliable', 'transient_local', 'keep_last', 1) if latched else VIEWER_QOS
 
 
 def log_time(spec: ChannelSpec, data: bytes | memoryview, clock_ns: int) -> int:

@@ -7,8 +7,9 @@ publishers never wait for it and a backlog is never kept for it), so it cannot s
 every robot's pose and error, once per viewer tick of ``rate`` Hz of sim time) and
 :func:`~formation_ctrl.ros.markers.formation_markers` what: robots, desired positions, the
 virtual centre, the communication graph's edges coloured by |sigma_ij| and trails of
-``trail_length`` s, on ``markers``; V (the sum of the robots' shares) on ``lyapunov`` and the
-edges' |sigma_ij| on ``coordination_errors`` (plottable).
+``trail_length`` s, on ``markers``, with the edges' |sigma_ij| on ``coordination_errors``
+(plottable); V (the sum of the robots' shares of the newest step with every status) on
+``lyapunov`` as the statuses come in, at most once per tick.
 """
 
 from __future__ import annotations
@@ -89,7 +90,7 @@ class ObserverNode(StackNode):
         self.sigma = self.create_publisher(
             Float64MultiArray, ifc.COORDINATION_ERRORS.name, profile(ifc.COORDINATION_ERRORS)
         )
-        self.last_lyapunov_step = -1
+        self.next_lyapunov_step = 0
         listen = profile(ifc.VIEWER_QOS)
         for i in scenario.robot_ids:
             ns = ifc.robot_namespace(i)
@@ -128,6 +129,10 @@ class ObserverNode(StackNode):
 
     def status_callback(self, msg: ControllerStatus) -> None:
         self.sampler.add_share(msg.robot_id, stamp_ns(msg.header.stamp), msg.lyapunov_share)
+        newest = self.sampler.lyapunov()
+        if newest is not None and newest[0] >= self.next_lyapunov_step:
+            self.next_lyapunov_step = newest[0] + self.sampler.every
+            self.lyapunov.publish(Float64(data=newest[1]))
 
     def centre_callback(self, msg: VirtualCenter) -> None:
         self.sampler.add_centre(stamp_ns(msg.header.stamp), msg.x, msg.y, msg.theta)
@@ -139,10 +144,6 @@ class ObserverNode(StackNode):
         self.markers.publish(formation_markers(snapshot, self.style))
         if snapshot.edges:
             self.sigma.publish(coordination_errors(snapshot))
-        newest = self.sampler.lyapunov()
-        if newest is not None and newest[0] > self.last_lyapunov_step:
-            self.last_lyapunov_step = newest[0]
-            self.lyapunov.publish(Float64(data=newest[1]))
 
 
 main = main_for(ObserverNode, 'observer')
