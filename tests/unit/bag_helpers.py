@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.exceptions import McapError
 from mcap.stream_reader import StreamReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import Nodetype
@@ -243,13 +244,16 @@ def stack_bag(path: Path, steps: int, **kwargs: Any) -> list[BagMessage]:
 
 
 def record_spans(data: bytes) -> list[tuple[str, int, int]]:
-    """``(kind, start, end)`` of every record of a complete MCAP file, chunks not opened;
-    the magic at either end as kind ``Magic``."""
+    """``(kind, start, end)`` of every record of an intact MCAP file (cut off or not), chunks
+    not opened; the magic at either end as kind ``Magic``."""
     spans = [('Magic', 0, 8)]
     stream = io.BytesIO(data)
     pos = 8
-    for record in StreamReader(stream, skip_magic=False, emit_chunks=True).records:
-        spans.append((type(record).__name__, pos, stream.tell()))
-        pos = stream.tell()
+    try:
+        for record in StreamReader(stream, skip_magic=False, emit_chunks=True).records:
+            spans.append((type(record).__name__, pos, stream.tell()))
+            pos = stream.tell()
+    except McapError:  # the end of a cut-off file
+        return spans
     spans.append(('Magic', len(data) - 8, len(data)))
     return spans

@@ -140,9 +140,13 @@ def check_bag_metadata(info: object, where: str) -> dict[str, Any]:
     return info
 
 
+#: PyYAML's safe loader, in C when libyaml is there (tenfold faster).
+_LOADER: Any = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def _parse_yaml(text: str, where: str) -> Any:
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_LOADER)  # noqa: S506 (a safe loader)
     except (yaml.YAMLError, RecursionError) as exc:
         raise BagError(f'{where}: not valid YAML: {shorten(str(exc), 200)}') from None
 
@@ -180,24 +184,29 @@ def parse_serialized_metadata(text: str, where: str) -> dict[str, Any]:
     return check_bag_metadata(doc, where)
 
 
-def find_mcap(path: Path) -> Path:
-    """The MCAP file of a bag: ``path`` itself, the file metadata.yaml names, or the only
-    ``*.mcap`` in the directory."""
-    path = Path(path)
+def _bag_files(path: Path) -> tuple[Path, dict[str, Any]]:
+    """``(MCAP file, metadata.yaml's bag metadata or {})`` of a bag directory or MCAP file."""
     if path.is_file():
-        return path
+        return path, {}
     if not path.is_dir():
         raise BagError(f'no bag at {path}: neither a directory nor an MCAP file')
     meta = path / 'metadata.yaml'
     if meta.is_file():
-        names = load_metadata_yaml(meta)['relative_file_paths']
+        metadata = load_metadata_yaml(meta)
+        names = metadata['relative_file_paths']
         if len(names) != 1:
             raise BagError(f'{meta} lists {len(names)} storage files; only one is supported')
-        return path / Path(names[0]).name
+        return path / Path(names[0]).name, metadata
     candidates = sorted(path.glob('*.mcap'))
     if len(candidates) != 1:
         raise BagError(f'{path} has no metadata.yaml and {len(candidates)} MCAP files')
-    return candidates[0]
+    return candidates[0], {}
+
+
+def find_mcap(path: Path) -> Path:
+    """The MCAP file of a bag: ``path`` itself, the file metadata.yaml names, or the only
+    ``*.mcap`` in the directory."""
+    return _bag_files(Path(path))[0]
 
 
 def _not_closed(path: Path) -> BagError:
@@ -270,14 +279,12 @@ def open_bag(path: Path | str) -> BagInfo:
     bag.
     """
     path = Path(path)
-    mcap_path = find_mcap(path)
+    mcap_path, metadata = _bag_files(path)
     label = f'bag {path}'
     if not mcap_path.is_file():
         raise BagError(f'{label}: storage file {mcap_path} is missing')
-    is_dir = path.is_dir()
-    if not is_complete(mcap_path) or (is_dir and not (path / 'metadata.yaml').exists()):
+    if not is_complete(mcap_path) or (path.is_dir() and not metadata):
         raise _not_closed(path)
-    metadata = load_metadata_yaml(path / 'metadata.yaml') if is_dir else {}
     index = load_index(mcap_path, label)
     sources: dict[str, Mapping[str, Any]] = {}
     if metadata:

@@ -56,7 +56,13 @@ from formation_ctrl.recording.mcap_file import (
     read_frame,
 )
 from formation_ctrl.recording.qos_spec import channel_qos
-from formation_ctrl.recording.reader import find_mcap, load_metadata_yaml, open_bag, read_messages
+from formation_ctrl.recording.reader import (
+    find_mcap,
+    load_metadata_yaml,
+    open_bag,
+    parse_serialized_metadata,
+    read_messages,
+)
 from formation_ctrl.recording.writer import (
     METADATA_RECORD,
     ROSBAG2_RECORD,
@@ -301,6 +307,18 @@ def _old_metadata(meta_path: Path) -> dict[str, Any]:
         return {}
 
 
+def _declared(scan: _Scan, old: Mapping[str, Any], where: str) -> Mapping[str, Any]:
+    """The old bag metadata: the MCAP rosbag2 record's if it parses, else metadata.yaml's
+    (for the topics declared without messages, and their QoS)."""
+    text = scan.metadata.get(ROSBAG2_RECORD, {}).get('serialized_metadata')
+    if text is not None:
+        try:
+            return parse_serialized_metadata(text, f'{where}: MCAP record {ROSBAG2_RECORD}')
+        except BagError:
+            pass
+    return old
+
+
 class _Copy:
     """Copies the kept messages of a scan into a new writer (None: only counts them),
     registering the schema and channel of each kept message's channel once."""
@@ -516,7 +534,8 @@ def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> Re
         scan.damage.append(
             f'the MCAP {METADATA_RECORD} record fails its CRC: custom data from metadata.yaml'
         )
-    custom = dict(checked or old.get('custom_data') or {})
+    declared = _declared(scan, old, f'{label}: {mcap_path}')
+    custom = dict(checked or old.get('custom_data') or declared.get('custom_data') or {})
     damaged = not complete or mcap_problem is not None
     if damaged:
         custom['repaired'] = 'true'
@@ -524,7 +543,7 @@ def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> Re
     if mcap_problem is None and not force:
         copy = _Copy(scan, None)
         copy.messages()
-        topics = _topic_records(scan, copy.kept, old, where)
+        topics = _topic_records(scan, copy.kept, declared, where)
         index = open_bag(mcap_path).index
         start, end = (index.start_ns, index.end_ns) if index is not None else (0, 0)
         write_atomically(
@@ -540,7 +559,7 @@ def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> Re
     tmp.unlink(missing_ok=True)
     done = False
     try:
-        copy, topics = _write(tmp, mcap_path.name, scan, custom, old, where)
+        copy, topics = _write(tmp, mcap_path.name, scan, custom, declared, where)
         kept = sum(copy.kept.values())
         written = open_bag(tmp)
         if sum(1 for _ in read_messages(written)) != kept:
