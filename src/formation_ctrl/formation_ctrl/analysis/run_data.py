@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import itertools
 import sys
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from numpy.typing import NDArray
 from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.laws import ControlLaw, law_lyapunov
 from formation_ctrl.core.paths import repository_root
+from formation_ctrl.core.progress import Progress as ProgressLine
 from formation_ctrl.core.reference import RunResult
 from formation_ctrl.core.scenario import Scenario, load_scenario, parse_scenario
 from formation_ctrl.core.timebase import step_time
@@ -194,20 +194,6 @@ def scenario_of_bag(info: BagInfo) -> Scenario | None:
     )
 
 
-class _Reporter:
-    """Calls ``progress`` at most every ``every`` seconds."""
-
-    def __init__(self, progress: Progress | None, every: float = 2.0) -> None:
-        self.progress = progress
-        self.every = every
-        self.next = time.monotonic() + every
-
-    def __call__(self, text: str) -> None:
-        if self.progress is not None and time.monotonic() >= self.next:
-            self.next = time.monotonic() + self.every
-            self.progress(text)
-
-
 def stderr_progress(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
@@ -230,10 +216,15 @@ def from_bag(
     wanted = [w for w in wanted if w in info.topics]
     per: dict[str, dict[int, Any]] = {w: {} for w in wanted}
     events = []
-    report = _Reporter(progress)
     total = sum(info.topics[w].count for w in wanted)
+    job = (
+        None
+        if progress is None
+        else ProgressLine(f'read {info.path}', total, 'messages', sink=progress)
+    )
     for n, msg in enumerate(read_messages(info, wanted)):
-        report(f'reading {info.path}: {n} of {total} messages')
+        if job is not None:
+            job.update(n)
         decoded = decoder.decode(msg.data, msg.type_name)
         stamp = decoded.header.stamp.sec * 1_000_000_000 + decoded.header.stamp.nanosec
         if msg.topic == '/perturbations':
@@ -244,6 +235,8 @@ def from_bag(
             )
         else:
             per[msg.topic][stamp] = decoded
+    if job is not None:
+        job.finish()
     errors_by_robot = [per.get(f'/robot{i}/tracking_error', {}) for i in ids]
     stamps = sorted(set.intersection(*(set(e) for e in errors_by_robot)))
     if not stamps:

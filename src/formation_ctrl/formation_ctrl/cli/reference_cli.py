@@ -7,10 +7,11 @@ Usage::
 
 Writes ``DIR/<name>_<mode>[_<period>ms].npz`` (a :class:`~formation_ctrl.core.reference.RunResult`)
 and a small ``.csv`` (10 Hz rows: t, V and per robot x, y, theta, e_x, e_y, theta_e, v, omega),
-prints progress of long runs to stderr and a summary to stdout: the fastest closed-loop mode,
-the max stable period and, per interval between perturbations, the time from which the errors
-stay below 1 cm (tracking: max_i |e_i|; coordination: max |sigma_ij| over all pairs and, for a
-disconnected graph, inside each connected component).
+prints progress lines with an estimate of the time left to stderr
+(:class:`formation_ctrl.core.progress.Progress`, every 2 s) and a summary to stdout: the
+fastest closed-loop mode, the max stable period and, per interval between perturbations, the
+time from which the errors stay below 1 cm (tracking: max_i |e_i|; coordination: max
+|sigma_ij| over all pairs and, for a disconnected graph, inside each connected component).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from formation_ctrl.core.errors import FormationError
+from formation_ctrl.core.progress import Progress
 from formation_ctrl.core.reference import (
     RunResult,
     max_coordination_error,
@@ -137,17 +139,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         rho = fastest_mode(scenario)
         limit = max_stable_period(scenario)
         wall = time.monotonic()
-        shown = [-math.inf]
-
-        def progress(t: float) -> None:
-            if t >= shown[0] + 10.0:
-                shown[0] = t
-                elapsed = time.monotonic() - wall
-                print(
-                    f'[{scenario.name}] t = {t:6.1f} / {duration:g} s ({elapsed:.1f} s wall)',
-                    file=sys.stderr,
-                    flush=True,
-                )
+        job = Progress(f'reference {scenario.name} ({args.mode})', duration, 's')
+        progress = job.update
 
         if args.mode == 'sampled':
             result = simulate_sampled(
@@ -164,6 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FormationError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
+    job.finish()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f'{scenario.name}_{args.mode}'
