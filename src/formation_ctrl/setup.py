@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'controller = formation_ctrl.ros.controller_node:main',
+            'controller_group = formation_ctrl.ros.controller_group:main',
             'virtual_center = formation_ctrl.ros.virtual_center_node:main',
             'recorder = formation_ctrl.recording.recorder_node:main',
             'replayer = formation_ctrl.recording.replay_node:main',

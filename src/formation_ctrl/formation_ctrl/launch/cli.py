@@ -19,7 +19,16 @@ from pathlib import Path
 
 from formation_ctrl.core.errors import FormationError, ParameterError, ScenarioError
 
-from .spec import EXECUTORS, ROLES, NodeParam, ProcessSpec, StackSpec, processes
+from .spec import (
+    DEFAULT_SERVER_PORT,
+    DISCOVERY_ROLE,
+    EXECUTORS,
+    ROLES,
+    NodeParam,
+    ProcessSpec,
+    StackSpec,
+    processes,
+)
 from .summary import read_summary
 from .supervisor import Supervisor
 
@@ -45,6 +54,7 @@ _NODE_OPTIONS: dict[str, tuple[str, ...]] = {
     'omega_max': ('controller',),
     'link_delay': ('controller',),
     'link_loss': ('controller',),
+    'discovery': ('sim', 'controller', 'virtual_center'),
 }
 _WHY_NOT = {
     ('virtual_center', 'lockstep'): (
@@ -104,6 +114,22 @@ def _add_common(parser: argparse.ArgumentParser, param_help: str, role: str | No
         choices=EXECUTORS,
         help="FORMATION_EXECUTOR of every node (default: the nodes' own)",
     )
+    parser.add_argument(
+        '--discovery',
+        metavar='MODE',
+        help=shown(
+            'discovery',
+            'how the nodes find each other: local (default: the environment, LOCALHOST, up to '
+            'about 32 processes), server[:PORT] (a Fast DDS Discovery Server on this host'
+            + (
+                ', started first and stopped last'
+                if role is None
+                else '; start one with scripts/discovery_server.sh'
+            )
+            + f'; port {DEFAULT_SERVER_PORT}), server:HOST:PORT (an existing one), '
+            'static:PEER[,PEER...] (ROS_STATIC_PEERS, unicast only)',
+        ),
+    )
     parser.add_argument('--param', action='append', default=[], metavar='PARAM', help=param_help)
 
 
@@ -135,6 +161,14 @@ def _run_parser() -> argparse.ArgumentParser:
         help='node logs and summary.json go here (default: a new temporary directory)',
     )
     parser.add_argument(
+        '--robots-per-process',
+        type=int,
+        default=1,
+        metavar='K',
+        help="run K robots' controllers per process (each still its own node, in its own "
+        'namespace; fewer processes and DDS participants)',
+    )
+    parser.add_argument(
         '--view',
         action='store_true',
         help='also start the live view: markers (observer) and a Foxglove WebSocket server on '
@@ -149,7 +183,13 @@ def _node_parser(role: str) -> argparse.ArgumentParser:
     )
     parser.add_argument('scenario', help='a YAML file, or a name under config/')
     if role == 'controller':
-        parser.add_argument('robot', type=int, help='the robot id (1..n)')
+        parser.add_argument(
+            'robot',
+            type=int,
+            nargs='+',
+            help='the robot id (1..n); several: their controllers in one process (still one '
+            'node per robot)',
+        )
     _add_common(
         parser, 'NAME:=VALUE: extra ROS parameter for the node, passed as given; repeatable', role
     )
@@ -175,6 +215,11 @@ def _check_runnable(spec: StackSpec, procs: Sequence[ProcessSpec]) -> None:
     if module is not None and importlib.util.find_spec(module) is None:
         raise ParameterError(f'--executor {spec.executor}: not in this tree yet ({module})')
     for proc in procs:
+        if not Path(proc.argv[0]).is_file() and proc.role == DISCOVERY_ROLE:
+            raise ParameterError(
+                f'--discovery {spec.discovery.server}: {proc.argv[0]} not found (it comes with '
+                'the ROS wheels: scripts/setup.sh)'
+            )
         if not Path(proc.argv[0]).is_file():
             raise ParameterError(
                 f'{proc.argv[0]} not found: build the workspace first (scripts/setup.sh)'
@@ -191,6 +236,7 @@ def _spec_options(args: argparse.Namespace) -> dict[str, object]:
         'link_delay': args.link_delay,
         'link_loss': args.link_loss,
         'executor': args.executor,
+        'discovery': args.discovery,
     }
 
 
@@ -206,6 +252,7 @@ def run_main(argv: Sequence[str]) -> int:
             logs=args.logs,
             params=args.param,
             view=args.view,
+            robots_per_process=args.robots_per_process,
             **_spec_options(args),  # type: ignore[arg-type]
         )
         logs = spec.logs or Path(tempfile.mkdtemp(prefix=f'formation-run-{spec.scenario.name}-'))
@@ -217,7 +264,15 @@ def run_main(argv: Sequence[str]) -> int:
     logs.mkdir(parents=True, exist_ok=True)
     if spec.bag is not None:
         spec.bag.parent.mkdir(parents=True, exist_ok=True)
-    ids = ' '.join(str(i) for i in spec.robot_ids)
+    ids = _robots_text(spec.robot_ids)
+    if spec.robots_per_process > 1:
+        ids += f' ({spec.robots_per_process} per process)'
+    if spec.discovery.mode != 'local':
+        ids += f'; discovery {spec.discovery.mode} ' + (
+            spec.discovery.server
+            if spec.discovery.mode == 'server'
+            else ','.join(spec.discovery.peers)
+        )
     print(
         f'{prog}: {spec.scenario.name} ({spec.mode}), robots: {ids}; logs in {logs}',
         file=sys.stderr,
@@ -226,6 +281,13 @@ def run_main(argv: Sequence[str]) -> int:
     result = Supervisor(procs, prog=prog).run()
     _report(prog, spec, result.failed)
     return result.code
+
+
+def _robots_text(ids: Sequence[int]) -> str:
+    """``1 2 3``, or ``1-100`` for a longer unbroken run of ids."""
+    if len(ids) > 3 and tuple(ids) == tuple(range(ids[0], ids[0] + len(ids))):
+        return f'{ids[0]}-{ids[-1]}'
+    return ' '.join(str(i) for i in ids)
 
 
 def _report(prog: str, spec: StackSpec, failed: Sequence[str]) -> None:
@@ -270,13 +332,19 @@ def node_main(role: str, argv: Sequence[str]) -> int:
     try:
         params = [NodeParam.parse(text, role) for text in args.param]
         spec = StackSpec.create(args.scenario, record=False, params=params, **options)  # type: ignore[arg-type]
-        name = f'controller{args.robot}' if role == 'controller' else role
-        chosen = [p for p in processes(spec) if p.name == name]
-        if not chosen:
-            raise ParameterError(
-                f'ROBOT {args.robot}: not a robot of {spec.scenario.name!r} '
-                f'(robots {", ".join(str(i) for i in spec.robot_ids)})'
-            )
+        if role == 'controller':
+            ids = tuple(args.robot)
+            for i in ids:
+                if i not in spec.robot_ids:
+                    raise ParameterError(
+                        f'ROBOT {i}: not a robot of {spec.scenario.name!r} '
+                        f'(robots {", ".join(str(r) for r in spec.robot_ids)})'
+                    )
+            if len(set(ids)) != len(ids):
+                raise ParameterError(f'ROBOT: each robot once (got {" ".join(map(str, ids))})')
+            chosen = [p for p in processes(spec, controllers=[ids]) if p.role == 'controller']
+        else:
+            chosen = [p for p in processes(spec) if p.role == role]
         _check_runnable(spec, chosen)
     except (ParameterError, ScenarioError) as err:
         return _fail(prog, str(err))

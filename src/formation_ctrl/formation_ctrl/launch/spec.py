@@ -5,11 +5,15 @@ turns the launcher's options into a validated, frozen :class:`StackSpec` (every 
 scenario are checked before anything starts, and an error names the option and its value);
 :func:`processes` turns that into the ordered :class:`ProcessSpec` list:
 
+0. with ``--discovery server[:PORT]``, the Fast DDS Discovery Server, first of all (the
+   supervisor waits until it is up, and stops it last); see :class:`Discovery`;
 1. the recorder (unless ``record`` is off), first, so that its subscriptions exist before
    anything is published;
 2. with ``view``, the observer (markers) and the viewer (the Foxglove bridge); then the
    virtual centre;
-3. one controller per robot, in scenario order, in namespace ``/robot{i}``;
+3. one controller per robot, in scenario order, in namespace ``/robot{i}``; with
+   ``robots_per_process`` K > 1, K robots per process (``controller_group``: still one node per
+   robot, each in its own namespace, see :mod:`formation_ctrl.ros.controller_group`);
 4. the simulator, last: it waits for every node above (``wait_for_nodes``), then starts t = 0.
 
 The launcher knows each node's parameters by name only (:data:`ROLES`, the names each node
@@ -26,7 +30,9 @@ checks (:func:`formation_ctrl.core.scenario.load_scenario`).
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import math
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import InitVar, dataclass
@@ -39,12 +45,18 @@ from formation_ctrl.core.paths import repository_root
 from formation_ctrl.core.scenario import Scenario, load_scenario
 
 __all__ = [
+    'DEFAULT_SERVER_PORT',
+    'DISCOVERY_ROLE',
     'EXECUTORS',
+    'GROUP_EXECUTABLE',
     'ROLES',
+    'Discovery',
     'NodeParam',
     'ProcessSpec',
     'Role',
     'StackSpec',
+    'controller_groups',
+    'discovery_server_process',
     'processes',
     'resolve_scenario',
     'ros_value',
@@ -55,6 +67,18 @@ EXECUTORS = ('single', 'events', 'lean')
 
 #: Parameters rclpy declares on every node.
 _RCLPY_PARAMETERS = frozenset({'use_sim_time'})
+
+#: The process role of the Fast DDS Discovery Server (not a node: no parameters).
+DISCOVERY_ROLE = 'discovery'
+#: Fast DDS's default Discovery Server port.
+DEFAULT_SERVER_PORT = 11811
+#: The controllers' executable for several robots in one process (formation_ctrl.ros).
+GROUP_EXECUTABLE = 'controller_group'
+#: Roles that read the whole ROS graph (a Discovery Server client sees only the endpoints it
+#: matches; these become super clients): the start-up gate, the recorder, the live view.
+_INTROSPECTING = frozenset({'sim', 'recorder', 'viewer'})
+#: The Discovery Server's line on stdout once it listens.
+_SERVER_READY = 'Server is running'
 
 
 @dataclass(frozen=True)
@@ -177,6 +201,90 @@ class NodeParam:
 
 
 @dataclass(frozen=True)
+class Discovery:
+    """How the nodes find each other: the ``--discovery`` option, parsed and checked.
+
+    * ``local`` (default): as the environment says (scripts/env.sh: ``LOCALHOST`` discovery,
+      about 32 participants per host: Fast DDS probes that many participant ports);
+    * ``server[:PORT]``: a Fast DDS Discovery Server on this host, 127.0.0.1:PORT (default
+      :data:`DEFAULT_SERVER_PORT`); ``run`` starts it first and stops it last, the per-node
+      scripts connect to it (start one by hand with scripts/discovery_server.sh);
+    * ``server:HOST:PORT``: an existing server elsewhere (nothing is started);
+    * ``static:PEER[,PEER...]``: ``ROS_STATIC_PEERS`` (addresses or host names of the other
+      hosts), with ``LOCALHOST`` discovery: unicast to those peers only, no multicast.
+
+    In server mode every node gets ``ROS_DISCOVERY_SERVER``; the nodes that read the whole graph
+    (the simulator's start-up gate, the recorder, the live view) are super clients
+    (``ROS_SUPER_CLIENT=TRUE``): a plain client learns only the endpoints it matches.
+    """
+
+    mode: str = 'local'
+    host: str = '127.0.0.1'
+    port: int = DEFAULT_SERVER_PORT
+    #: ``run`` starts the server itself (``server[:PORT]``).
+    start: bool = False
+    peers: tuple[str, ...] = ()
+
+    @classmethod
+    def parse(cls, text: str, label: str = '--discovery') -> Discovery:
+        """``local``, ``server``, ``server:PORT``, ``server:HOST:PORT`` or ``static:PEERS``."""
+        mode, _, rest = text.partition(':')
+        given = f'{label} {text!r}'
+        if mode == 'local' and not rest:
+            return cls()
+        if mode == 'server':
+            host, _, port_text = rest.rpartition(':')
+            if not rest:
+                return cls('server', start=True)
+            if not port_text.isdigit() or not 0 < int(port_text) < 65536:
+                raise ParameterError(f'{given}: PORT must be a number in 1..65535')
+            if not host:
+                return cls('server', port=int(port_text), start=True)
+            _check_host(host, given)
+            return cls('server', host=host, port=int(port_text))
+        if mode == 'static':
+            peers = tuple(p.strip() for p in rest.replace(';', ',').split(','))
+            if not rest or not all(peers):
+                raise ParameterError(f'{given}: give the peers, e.g. static:10.0.0.2,10.0.0.3')
+            for peer in peers:
+                _check_host(peer, given)
+            return cls('static', peers=peers)
+        raise ParameterError(
+            f'{given}: expected local, server[:PORT], server:HOST:PORT or static:PEER[,PEER...]'
+        )
+
+    @property
+    def server(self) -> str:
+        """``HOST:PORT`` of the Discovery Server (server mode)."""
+        return f'{self.host}:{self.port}'
+
+    def env(self, role: str) -> tuple[tuple[str, str], ...]:
+        """The environment variables a process of ``role`` gets (local: none)."""
+        if self.mode == 'server':
+            super_client = 'TRUE' if role in _INTROSPECTING else 'FALSE'
+            return (('ROS_DISCOVERY_SERVER', self.server), ('ROS_SUPER_CLIENT', super_client))
+        if self.mode == 'static':
+            return (
+                ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),
+                ('ROS_STATIC_PEERS', ';'.join(self.peers)),
+                ('ROS_DISCOVERY_SERVER', ''),
+            )
+        return ()
+
+
+def _check_host(host: str, given: str) -> None:
+    """A ParameterError unless ``host`` is an IPv4 address or a plausible host name."""
+    try:
+        ipaddress.IPv4Address(host)
+        return
+    except ValueError:
+        pass
+    labels = host.split('.')
+    if not all(label and label.replace('-', '').isalnum() for label in labels):
+        raise ParameterError(f'{given}: {host!r} is not an IPv4 address or a host name')
+
+
+@dataclass(frozen=True)
 class ProcessSpec:
     """One process of a run, as the supervisor starts it."""
 
@@ -189,6 +297,9 @@ class ProcessSpec:
     log: Path | None = None
     #: Its output is also shown on the launcher's terminal (the simulator's progress lines).
     terminal: bool = False
+    #: The supervisor starts the next process only once this text is in its log ('' = at
+    #: once; the Discovery Server, which every later process needs).
+    ready: str = ''
 
 
 @dataclass(frozen=True)
@@ -223,6 +334,10 @@ class StackSpec:
     summary: Path | None = None
     #: Start the live view too: the observer (markers) and the Foxglove bridge (viewer).
     view: bool = False
+    #: Robots per controller process (the last process may have fewer); 1 = one per robot.
+    robots_per_process: int = 1
+    #: How the nodes discover each other (``--discovery``).
+    discovery: Discovery = Discovery()  # noqa: RUF009 (frozen)
     #: How the options were given, for error messages: field -> label (default: the option).
     labels: InitVar[Mapping[str, str] | None] = None
 
@@ -267,6 +382,8 @@ class StackSpec:
         wait_for: Sequence[str] = (),
         summary: str | Path | None = None,
         view: bool = False,
+        robots_per_process: int = 1,
+        discovery: Discovery | str | None = None,
         root: Path | None = None,
         now: float | None = None,
     ) -> StackSpec:
@@ -329,6 +446,8 @@ class StackSpec:
             executor=executor,
             wait_for=tuple(dict.fromkeys(extra_wait)),
             view=view,
+            robots_per_process=robots_per_process,
+            discovery=_discovery(discovery),
             labels=labels,
             **options,  # type: ignore[arg-type]
         )
@@ -369,8 +488,16 @@ def ros_value(value: bool | int | float | str | Sequence[str]) -> str:
     return '[' + ','.join(value) + ']'
 
 
-def processes(spec: StackSpec, install: Path | None = None) -> tuple[ProcessSpec, ...]:
-    """The processes of ``spec`` in start order (the recorder first, the simulator last)."""
+def processes(
+    spec: StackSpec,
+    install: Path | None = None,
+    controllers: Sequence[Sequence[int]] | None = None,
+) -> tuple[ProcessSpec, ...]:
+    """The processes of ``spec`` in start order (the recorder first, the simulator last).
+
+    ``controllers``: the robots of each controller process (default
+    :func:`controller_groups`; the per-node script chooses its own).
+    """
     lib = repository_root() / 'install' if install is None else install
     # Validated once, here: the digest lets every node skip the expensive checks.
     scenario = (
@@ -382,13 +509,21 @@ def processes(spec: StackSpec, install: Path | None = None) -> tuple[ProcessSpec
     sim_time = ('-p', 'use_sim_time:=true')
     env = (('FORMATION_EXECUTOR', spec.executor),) if spec.executor else ()
 
-    def make(name: str, role: str, args: Sequence[str], terminal: bool = False) -> ProcessSpec:
+    def make(
+        name: str,
+        role: str,
+        args: Sequence[str],
+        terminal: bool = False,
+        head: Sequence[str] = (),
+    ) -> ProcessSpec:
+        """``head``: the executable and its arguments before ``--ros-args`` (default the
+        role's executable)."""
         extra = [a for p in spec.params if p.role == role for a in ('-p', f'{p.name}:={p.value}')]
         return ProcessSpec(
             name=name,
             role=role,
-            argv=(str(ROLES[role].executable_path(lib)), '--ros-args', *args, *extra),
-            env=env,
+            argv=(*(head or [str(ROLES[role].executable_path(lib))]), '--ros-args', *args, *extra),
+            env=(*env, *spec.discovery.env(role)),
             log=None if spec.logs is None else spec.logs / f'{name}.log',
             terminal=terminal,
         )
@@ -402,20 +537,30 @@ def processes(spec: StackSpec, install: Path | None = None) -> tuple[ProcessSpec
         return None if value is None else float(value)
 
     out = []
+    if spec.discovery.start:
+        out.append(discovery_server_process(spec))
     if spec.record:
         out.append(make('recorder', 'recorder', [*scenario, *p('output', spec.bag), *sim_time]))
     if spec.view:
         out.append(make('observer', 'observer', [*scenario, *sim_time]))
         out.append(make('viewer', 'viewer', []))
     out.append(make('virtual_center', 'virtual_center', [*scenario, *sim_time]))
-    for i in spec.robot_ids:
-        args = [
-            '-r', f'__ns:=/robot{i}', *scenario, *p('robot_id', i), *sim_time,
-            *p('lockstep', spec.lockstep), *p('v_max', real(spec.v_max)),
-            *p('omega_max', real(spec.omega_max)), *p('link_delay_steps', spec.link_delay),
-            *p('link_loss', real(spec.link_loss)),
-        ]  # fmt: skip
-        out.append(make(f'controller{i}', 'controller', args))
+    controller_args = [
+        *sim_time, *p('lockstep', spec.lockstep), *p('v_max', real(spec.v_max)),
+        *p('omega_max', real(spec.omega_max)), *p('link_delay_steps', spec.link_delay),
+        *p('link_loss', real(spec.link_loss)),
+    ]  # fmt: skip
+    for ids in controller_groups(spec) if controllers is None else controllers:
+        if len(ids) == 1:
+            i = ids[0]
+            args = ['-r', f'__ns:=/robot{i}', *scenario, *p('robot_id', i), *controller_args]
+            out.append(make(f'controller{i}', 'controller', args))
+            continue
+        # Several nodes: namespace and robot_id per node (a -r or -p would reach them all).
+        executable = ROLES['controller'].executable_path(lib).with_name(GROUP_EXECUTABLE)
+        head = (str(executable), *(str(i) for i in ids))
+        name = f'controllers{ids[0]}-{ids[-1]}'
+        out.append(make(name, 'controller', [*scenario, *controller_args], head=head))
     rate = 0.0 if spec.rate is None and spec.lockstep else real(spec.rate)
     args = [
         *scenario, *p('lockstep', spec.lockstep), *p('duration', real(spec.duration)),
@@ -424,6 +569,36 @@ def processes(spec: StackSpec, install: Path | None = None) -> tuple[ProcessSpec
     ]  # fmt: skip
     out.append(make('sim', 'sim', args, terminal=True))
     return tuple(out)
+
+
+def _discovery(value: Discovery | str | None) -> Discovery:
+    if isinstance(value, Discovery):
+        return value
+    return Discovery() if value is None else Discovery.parse(value)
+
+
+def controller_groups(spec: StackSpec) -> tuple[tuple[int, ...], ...]:
+    """The robots of each controller process, in scenario order (``robots_per_process`` each,
+    the last one the rest)."""
+    ids, k = spec.robot_ids, spec.robots_per_process
+    return tuple(ids[start : start + k] for start in range(0, len(ids), k))
+
+
+def discovery_server_process(spec: StackSpec) -> ProcessSpec:
+    """The Fast DDS Discovery Server of ``spec.discovery`` (server id 0), as a process.
+
+    It ships in the venv's bin/ with the ROS wheels (the launcher's interpreter has the library
+    path the wheels need, and passes it on).
+    """
+    discovery = spec.discovery
+    executable = Path(sys.prefix) / 'bin' / 'fast-discovery-server'
+    return ProcessSpec(
+        name='discovery_server',
+        role=DISCOVERY_ROLE,
+        argv=(str(executable), '-i', '0', '-l', discovery.host, '-p', str(discovery.port)),
+        log=None if spec.logs is None else spec.logs / 'discovery_server.log',
+        ready=_SERVER_READY,
+    )
 
 
 # -- option checks ---------------------------------------------------------------------------
@@ -516,6 +691,12 @@ def _check_executor(spec: StackSpec, label: str) -> None:
         )
 
 
+def _check_robots_per_process(spec: StackSpec, label: str) -> None:
+    k = spec.robots_per_process
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ParameterError(f'{_given(label, k)}: must be a whole number of robots >= 1')
+
+
 def _check_wait_for(spec: StackSpec, label: str) -> None:
     for name in spec.wait_for:
         if not name.startswith('/'):
@@ -554,4 +735,5 @@ _CHECKS: Mapping[str, Callable[[StackSpec, str], None]] = {
     'bag': _check_bag,
     'executor': _check_executor,
     'wait_for': _check_wait_for,
+    'robots_per_process': _check_robots_per_process,
 }

@@ -2,10 +2,12 @@
 
 Policy (the grace periods are :class:`StopPolicy`'s defaults):
 
-* **start** in the description's order (the recorder first, the simulator last), each as the
-  leader of a process group of its own, stdin /dev/null, stdout and stderr into its log file;
-  a process marked ``terminal`` (the simulator: its progress lines) is shown on the
-  launcher's stderr as well;
+* **start** in the description's order (the Discovery Server if any, the recorder, ..., the
+  simulator last), each as the leader of a process group of its own, stdin /dev/null, stdout
+  and stderr into its log file; a process marked ``terminal`` (the simulator: its progress
+  lines) is shown on the launcher's stderr as well; after a process with a ``ready`` text (the
+  Discovery Server) the next one starts only once that text is in its log (a process that
+  exits first, or is not ready within :data:`READY_TIMEOUT`, fails the start);
 * **watch** until the simulator exits (the run is over) or any other process exits first (it
   died: the run failed, its last log lines are shown), or SIGINT/SIGTERM reaches the launcher;
 * **stop** every process but the recorder at once with SIGINT; after :data:`GRACE` = 10 s
@@ -13,7 +15,8 @@ Policy (the grace periods are :class:`StopPolicy`'s defaults):
   is complete); a process that exits while stopping with any code but 0 or 130 (or death by
   our SIGINT) failed. Then the recorder, last, so that it sees every message: SIGINT, and
   :data:`RECORDER_GRACE` = 30 s to drain and close its bag, else SIGKILL; a recorder that does
-  not exit with 0 failed (its bag may need scripts/bag_repair.sh). A signal to the launcher
+  not exit with 0 failed (its bag may need scripts/bag_repair.sh). The Discovery Server after
+  everything (the others need it while they stop), with :data:`GRACE`. A signal to the launcher
   while stopping kills what is left at once. Finally every process group is killed (whatever
   a node started dies with it) and nothing survives;
 * **exit code** (:attr:`RunResult.code`): 130 if the launcher was interrupted; else the
@@ -40,13 +43,14 @@ from types import FrameType, TracebackType
 from typing import IO, Any
 
 from .groups import group_alive, signal_group, spawn
-from .spec import ProcessSpec
+from .spec import DISCOVERY_ROLE, ProcessSpec
 
 __all__ = [
     'EXIT_FAILED',
     'EXIT_INTERRUPTED',
     'EXIT_OK',
     'GRACE',
+    'READY_TIMEOUT',
     'RECORDER_GRACE',
     'ExitStatus',
     'RunResult',
@@ -63,6 +67,8 @@ EXIT_INTERRUPTED = 130
 GRACE = 10.0
 #: Seconds the recorder has to drain and close its bag after SIGINT (its drain_timeout is 2 s).
 RECORDER_GRACE = 30.0
+#: Longest wait for a process with a ``ready`` text to print it [s].
+READY_TIMEOUT = 20.0
 #: Longest wait for a group to vanish after SIGKILL [s].
 _KILL_WAIT = 5.0
 #: Lines of a dead node's log shown on the terminal.
@@ -252,6 +258,31 @@ class Supervisor:
             if proc.stdout is not None:
                 self._selector.register(proc.stdout.fileno(), selectors.EVENT_READ, child)
             self.children[spec.name] = child
+            if spec.ready and not self._wait_ready(child):
+                return
+
+    def _wait_ready(self, child: _Child) -> bool:
+        """Wait until ``child`` printed its ready text; False (the start failed) if it exited
+        first or took longer than READY_TIMEOUT."""
+        log = child.spec.log
+
+        def ready() -> bool:
+            try:
+                return log is not None and child.spec.ready in log.read_text(errors='replace')
+            except OSError:
+                return False
+
+        done = self._pump_until(
+            lambda: bool(self._signals) or not child.running or ready(),
+            time.monotonic() + READY_TIMEOUT,
+        )
+        if self._signals or (done and child.running):
+            return not self._signals
+        how = describe_exit(child.code) if child.code is not None else 'not ready in time'
+        self._say(f'{child.spec.name} did not start ({how}); last lines of its log:')
+        self._tail(child)
+        self._start_failed = child.spec.name
+        return False
 
     # -- watch ---------------------------------------------------------------------------
     def watch(self) -> None:
@@ -267,6 +298,8 @@ class Supervisor:
         first = self._first_exit()
         if self._signals:
             self._say('interrupted, stopping every node')
+        elif self._start_failed:
+            pass  # said by start()
         elif first is not None and first.spec.role == 'sim':
             assert first.code is not None
             if first.code != 0:
@@ -288,8 +321,10 @@ class Supervisor:
             return self._result
         self._signals_at_stop = self._signals
         children = list(self.children.values())
-        self._stop([c for c in children if c.spec.role != 'recorder'], self.policy.grace)
+        last = ('recorder', DISCOVERY_ROLE)
+        self._stop([c for c in children if c.spec.role not in last], self.policy.grace)
         self._stop([c for c in children if c.spec.role == 'recorder'], self.policy.recorder_grace)
+        self._stop([c for c in children if c.spec.role == DISCOVERY_ROLE], self.policy.grace)
         for child in children:
             if group_alive(child.proc.pid):
                 signal_group(child.proc.pid, signal.SIGKILL)
