@@ -367,7 +367,7 @@ class Supervisor:
         if first is not None:
             first.failed = first.spec.role != 'sim' or first.code != 0
         for child in self.children.values():
-            if child is first or child.code is None:
+            if child is first or child.code is None or child.spec.name == self._start_failed:
                 continue
             if child.spec.role == 'recorder':
                 child.failed = child.killed or child.code != 0
