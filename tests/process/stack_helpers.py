@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -26,22 +27,25 @@ def start_stack(
     wait_for: tuple[str, ...] = ('/test_probe',),
     sim_params: tuple[str, ...] = (),
     controller_params: tuple[str, ...] = (),
+    **options: Any,
 ) -> StackSpec:
     """Start the stack of ``scenario_path`` as scripts/run.sh would, without a recorder: the
     virtual centre, the controllers and the simulator, which also waits for ``wait_for``.
 
     ``scenario`` is what the test compares against; its robots must be the file's.
     ``sim_params`` and ``controller_params`` are ``NAME:=VALUE`` texts (run.sh's --param).
+    ``options`` are further StackSpec.create options (``robots_per_process``, ``discovery``,
+    ``record`` with ``bag``, ...).
     """
     spec = StackSpec.create(
         scenario_path,
         lockstep=lockstep,
         duration=duration,
         rate=rate,
-        record=False,
         logs=stack.tmp_path,
         wait_for=wait_for,
         params=[f'sim:{p}' for p in sim_params] + [f'controller:{p}' for p in controller_params],
+        **{'record': False, **options},
     )
     assert spec.robot_ids == scenario.robot_ids, "the scenario is not the file's"
     stack.launch(processes(spec))
