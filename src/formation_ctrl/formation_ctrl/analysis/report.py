@@ -3,8 +3,8 @@
 Usage (scripts/reproduce_paper.sh)::
 
     python -m formation_ctrl.analysis.report [--reference] [--cases NAME ...] [--duration S]
-        [--figures DIR] [--results FILE] [--work DIR] [--no-crosscheck] [--retries N]
-        [--from-bags DIR]
+        [--figures DIR] [--results FILE] [--beyond FILE] [--work DIR] [--no-crosscheck]
+        [--retries N] [--from-bags DIR] [--extras-only | --no-extras]
 
 For each case (config/paper_<case>.yaml: tracking_connected, tracking_disconnected,
 coordination_connected, coordination_disconnected) it runs the distributed ROS 2 stack with
@@ -16,6 +16,13 @@ support or contradict it, and (unless ``--no-crosscheck`` or ``--reference``) a 
 the ROS runs with the reference simulator sample by sample. ``--from-bags DIR`` rebuilds the
 figures and the report from the bags ``DIR/<case>`` of an earlier reproduction instead of
 running the stack again. Progress goes to stderr.
+
+Then (unless ``--no-extras``) the reference-only sections of :mod:`formation_ctrl.analysis.beyond`:
+in ``docs/paper-results.md`` the printed IV-A centre against the counter-clockwise one, the
+claims in continuous time beside the sampled ones and the coupling sweep; in
+``docs/beyond-the-paper.md`` (``--beyond``) the clipped paper law against the bounded law under
+the same robot limits. ``--extras-only`` regenerates only those (the stack sections of
+``--results`` stay as they are).
 """
 
 from __future__ import annotations
@@ -24,7 +31,6 @@ import argparse
 import dataclasses
 import subprocess
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
@@ -38,6 +44,7 @@ from formation_ctrl.analysis.plotting import write_report
 from formation_ctrl.analysis.run_data import RunData, from_bag, from_run_result, stderr_progress
 from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.paths import repository_root
+from formation_ctrl.core.progress import Progress
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import Scenario, load_scenario
 from formation_ctrl.recording.provenance import code_version
@@ -52,6 +59,10 @@ CASES = (
 )
 CM = 0.01
 MM = 0.001
+#: A robot whose errors differ by less than this from the run without the perturbation did
+#: not react [m]: 1e-15 in sampled runs, a few 1e-9 from the ODE solver's tolerance in
+#: continuous time.
+NO_REACTION = 1e-6
 
 
 @dataclass
@@ -83,19 +94,11 @@ class Claim:
 
 
 def _reference_run(scenario: Scenario, duration: float | None, path: str) -> RunData:
-    started = time.monotonic()
-    last = [started]
-
-    def progress(t: float) -> None:
-        if time.monotonic() - last[0] >= 2.0:
-            last[0] = time.monotonic()
-            stderr_progress(f'reproduce: reference {scenario.name}: t = {t:.1f} s')
-
-    result = simulate_sampled(scenario, t_end=duration, progress=progress)
-    stderr_progress(
-        f'reproduce: reference {scenario.name}: {result.t.size} steps in '
-        f'{time.monotonic() - started:.1f} s'
-    )
+    end = scenario.duration if duration is None else min(duration, scenario.duration)
+    progress = Progress(f'reproduce: reference {scenario.name}', end, 's')
+    progress.update(0.0)
+    result = simulate_sampled(scenario, t_end=duration, progress=progress.update)
+    progress.finish()
     return from_run_result(result, scenario, path)
 
 
@@ -258,7 +261,7 @@ def tracking_claims(connected: CaseResult, disconnected: CaseResult) -> list[Cla
         react_d = reaction(disconnected, tp)
         react_c = reaction(connected, tp)
         own_d = _fmt(react_d.get(int(perturbed)), 'm')
-        still = bool(react_d) and all(react_d[int(r)] < 1e-9 for r in others)
+        still = bool(react_d) and all(react_d[int(r)] < NO_REACTION for r in others)
         claims.append(
             Claim(
                 'IV-A',
@@ -270,7 +273,8 @@ def tracking_claims(connected: CaseResult, disconnected: CaseResult) -> list[Cla
                 + ' and '.join(
                     f'{r} differ by at most {_fmt(react_d.get(int(r)), "m")}' for r in others
                 )
-                + f' after t = {tp:g} s (robot {perturbed}: {own_d}); '
+                + f' after t = {tp:g} s (robot {perturbed}: {own_d}; no reaction: below '
+                f'{NO_REACTION:g} m); '
                 'their errors just keep decaying ('
                 + ', '.join(
                     f'|e_{r}| {_fmt(rows_d[r]["error_before"], "m")} before, at most '
@@ -596,6 +600,7 @@ def write_results(
         '```bash',
         'scripts/reproduce_paper.sh              # the ROS stack, with the cross-check',
         'scripts/reproduce_paper.sh --reference  # the reference simulator only (no ROS)',
+        'scripts/reproduce_paper.sh --extras-only  # only the reference-only sections below',
         '```',
         '',
     ]
@@ -621,7 +626,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar='DIR',
         help='do not run the stack: use the bags DIR/<case> of an earlier reproduction',
     )
+    parser.add_argument('--beyond', default=str(ROOT / 'docs' / 'beyond-the-paper.md'))
+    extras = parser.add_mutually_exclusive_group()
+    extras.add_argument(
+        '--extras-only',
+        action='store_true',
+        help='only the reference-only sections (printed centre, continuous time, coupling '
+        'sweep, limits); keep the stack sections of --results',
+    )
+    extras.add_argument('--no-extras', action='store_true', help='skip those sections')
     args = parser.parse_args(argv)
+    if args.extras_only:
+        return _extras(args)
     stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
     work = Path(args.work) if args.work else ROOT / 'bags' / f'reproduce-{stamp}'
     figures = Path(args.figures)
@@ -654,7 +670,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_results(cases, claims, Path(args.results), args.reference)
     for claim in claims:
         stderr_progress(f'reproduce: [{claim.verdict}] {claim.quote}')
+    if not args.no_extras:
+        return _extras(args)
     print(args.results)
+    return 0
+
+
+def _extras(args: argparse.Namespace) -> int:
+    """The reference-only sections (analysis.beyond) into --results and --beyond."""
+    from formation_ctrl.analysis.beyond import write_extras  # noqa: PLC0415 (imports this)
+
+    try:
+        write_extras(Path(args.results), Path(args.beyond), Path(args.figures), args.duration)
+    except FormationError as exc:
+        print(f'reproduce_paper: {exc}', file=sys.stderr)
+        return 1
+    print(args.results)
+    print(args.beyond)
     return 0
 
 
