@@ -211,8 +211,10 @@ def test_the_simulator_summary_gives_timing_saturation_and_proximity() -> None:
         3,
         (2,),
     )
-    assert v.saturation_source == 'simulator summary (every step)'
-    assert [s.share for s in v.saturation] == [0.1, 0.0, 0.05]
+    assert v.saturation_source == 'run (every sample)'  # what the laws asked, from the run
+    assert [(s.saturated, s.steps) for s in v.saturation] == [(0, 101)] * 3
+    assert [s.share for s in v.enforced] == [0.1, 0.0, 0.05]  # what the simulator had to do
+    assert 'the simulator had to saturate itself' in v.to_markdown()
     assert v.proximity.summary_min_distance == 0.004
     assert '3 deadline miss(es)' in v.issues
 

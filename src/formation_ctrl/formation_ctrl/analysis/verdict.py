@@ -10,9 +10,10 @@
   (:func:`~formation_ctrl.core.reference.settling_time`), and the same before the first
   perturbation; converged = below 1 cm for good;
 * saturation share per robot: the steps in which a limit changed the law's command, out of
-  the steps known (from the simulator's summary key ``saturation`` when present, which counts
-  every step; else from the run: every step of a reference run, the steps with a status
-  message in a bag);
+  the steps known (every step of a reference run; in a bag the steps with a controller status
+  message), and, from the simulator's summary key ``saturation`` when present, the steps in
+  which the simulator itself had to saturate a command that arrived outside the robot's limits
+  (zero when the controllers saturate first, as the stack's do);
 * proximity: the smallest distance between two robots over the samples (and the summary's,
   measured at every simulator step, when present) and the collisions: for each pair, the
   episodes of consecutive samples closer than ``collision_distance`` [m];
@@ -211,6 +212,7 @@ class Verdict:
     coordination: Convergence
     saturation_source: str
     saturation: tuple[RobotSaturation, ...]
+    enforced: tuple[RobotSaturation, ...]
     proximity: Proximity
     v_tolerance: float
     v_floor: float
@@ -262,8 +264,9 @@ class Verdict:
         data['converged'] = self.converged
         data['v_monotone'] = self.v_monotone
         data['issues'] = list(self.issues)
-        for row, item in zip(data['saturation'], self.saturation, strict=True):
-            row['share'] = item.share
+        for key in ('saturation', 'enforced'):
+            for row, item in zip(data[key], getattr(self, key), strict=True):
+                row['share'] = item.share
         return {'format': 1, **_finite(data)}
 
     def to_json(self) -> str:
@@ -307,7 +310,7 @@ class Verdict:
             )
         lines += ['', '## Saturation', '']
         if self.saturation_source == 'none':
-            lines.append('Unknown (no saturation flags in the run and no summary).')
+            lines.append('Unknown (no saturation flags in the run).')
         else:
             lines += [
                 f'Source: {self.saturation_source}.',
@@ -318,6 +321,13 @@ class Verdict:
                     f'| {s.robot} | {s.saturated} | {s.steps} | {100 * s.share:.1f} % |'
                     for s in self.saturation
                 ),
+            ]
+        if self.enforced:
+            lines += [
+                '',
+                'Commands the simulator had to saturate itself (they arrived outside the limits): '
+                + ', '.join(f'robot {s.robot}: {s.saturated} of {s.steps}' for s in self.enforced)
+                + '.',
             ]
         p = self.proximity
         lines += ['', '## Proximity', '']
@@ -442,16 +452,17 @@ def _convergence(run: RunData, signal: Array, name: str) -> Convergence:
     )
 
 
-def _saturation(
-    run: RunData, summary: Mapping[str, Any] | None
-) -> tuple[str, tuple[RobotSaturation, ...]]:
+def _enforced(run: RunData, summary: Mapping[str, Any] | None) -> tuple[RobotSaturation, ...]:
+    """The simulator's own saturations (summary key ``saturation``, SaturationCounter.to_dict)."""
     counted = summary.get('saturation') if summary is not None else None
-    if isinstance(counted, Mapping) and isinstance(counted.get('robots'), Mapping):
-        steps = int(counted.get('steps', 0))
-        robots = counted['robots']
-        return 'simulator summary (every step)', tuple(
-            RobotSaturation(i, int(robots.get(str(i), 0)), steps) for i in run.robot_ids
-        )
+    if not (isinstance(counted, Mapping) and isinstance(counted.get('robots'), Mapping)):
+        return ()
+    steps = int(counted.get('steps', 0))
+    robots = counted['robots']
+    return tuple(RobotSaturation(i, int(robots.get(str(i), 0)), steps) for i in run.robot_ids)
+
+
+def _saturation(run: RunData) -> tuple[str, tuple[RobotSaturation, ...]]:
     flags = run.saturated
     if flags is None or not np.any(np.isfinite(flags)):
         return 'none', ()
@@ -665,7 +676,7 @@ def compute_verdict(
     formation = (
         coordination_signal(run, groups) if len(run.components) > 1 else coordination_signal(run)
     )
-    source, saturation = _saturation(run, summary)
+    source, saturation = _saturation(run)
     floor, count, rises = _v_rises(run)
     return Verdict(
         name=run.name,
@@ -680,6 +691,7 @@ def compute_verdict(
         coordination=_convergence(run, formation, 'coordination'),
         saturation_source=source,
         saturation=saturation,
+        enforced=_enforced(run, summary),
         proximity=_proximity(run, collision_distance, summary),
         v_tolerance=V_RISE,
         v_floor=floor,

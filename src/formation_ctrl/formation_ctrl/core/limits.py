@@ -210,7 +210,12 @@ class FleetLimits:
 
 
 class SaturationCounter:
-    """Counts, per robot, the steps in which a saturation acted (the simulator's tally)."""
+    """Counts, per robot, the steps in which a saturation acted.
+
+    The simulator's tally of the commands it had to saturate itself (they arrived outside the
+    robot's limits: a controller without the scenario's limits, or another command source);
+    the stack's controllers saturate first, so theirs count in their status messages.
+    """
 
     def __init__(self, robot_ids: Sequence[int]) -> None:
         self.robot_ids = tuple(int(i) for i in robot_ids)
