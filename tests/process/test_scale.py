@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import signal
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -45,7 +46,7 @@ def client_probe(monkeypatch, domain_id: int) -> Iterator[Probe]:
     probe.close()
 
 
-def run_paper(stack: Stack, probe: Probe, duration: float, **options: object) -> StackRecorder:
+def run_paper(stack: Stack, probe: Probe, duration: float, **options: Any) -> StackRecorder:
     scenario = load_scenario(PAPER)
     recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
     start_stack(stack, PAPER, scenario, lockstep=True, duration=duration, **options)
