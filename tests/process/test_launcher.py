@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import time
 from pathlib import Path
@@ -173,3 +174,46 @@ def test_a_killed_launcher_leaves_no_node_behind(stack, probe, tmp_path):
     probe.wait_for(
         lambda: not on_domain(stack.domain_id), 30, 'every node to exit with its launcher'
     )
+
+
+def test_run_sh_with_a_discovery_server_and_grouped_robots_starts_it_first_and_stops_it_last(
+    stack, tmp_path
+):
+    logs = tmp_path / 'logs'
+    port = str(11811 + stack.domain_id)
+    proc = launch(
+        stack, 'paper_coordination_connected', '--lockstep', '--no-record', '--duration', '1',
+        '--robots-per-process', '2', '--discovery', f'server:{port}', '--logs', str(logs),
+    )  # fmt: skip
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, out
+    assert f'robots: 1 2 3 (2 per process); discovery server 127.0.0.1:{port}' in out
+    summary = json.loads((logs / 'summary.json').read_text())
+    assert summary['exit_code'] == 0 and summary['steps'] == 200
+    names = {'discovery_server', 'sim', 'virtual_center', 'controllers1-2', 'controller3'}
+    assert {p.stem for p in logs.glob('*.log')} == names
+    server = (logs / 'discovery_server.log').read_text()
+    assert 'Server is running' in server and 'Server shut down' in server
+    # The server was the last to stop: every node had logged its end before it went.
+    assert (logs / 'discovery_server.log').stat().st_mtime >= max(
+        (logs / f'{n}.log').stat().st_mtime for n in names - {'discovery_server'}
+    )
+    assert on_domain(stack.domain_id) == []
+
+
+def test_run_sh_fails_at_once_when_the_discovery_server_cannot_listen(stack, tmp_path):
+    port = 11811 + stack.domain_id
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(('127.0.0.1', port))
+    try:
+        result = subprocess.run(
+            [str(SCRIPTS / 'run.sh'), 'paper_coordination_connected', '--lockstep', '--no-record',
+             '--discovery', f'server:{port}', '--logs', str(tmp_path / 'logs')],
+            env=stack.env, cwd=ROOT, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+    finally:
+        blocker.close()
+    assert result.returncode == 1, result.stderr
+    assert 'discovery_server did not start (exit' in result.stderr, result.stderr
+    assert {p.stem for p in (tmp_path / 'logs').glob('*.log')} == {'discovery_server'}
+    assert on_domain(stack.domain_id) == []
