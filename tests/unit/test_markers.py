@@ -14,6 +14,8 @@ from formation_ctrl.ros.markers import (
     ViewSampler,
     clear_markers,
     formation_markers,
+    header_stamp_ns,
+    odometry_pose,
     robot_colour,
     sigma_colour,
 )
@@ -218,3 +220,61 @@ def test_the_centre_published_ahead_waits_for_its_step() -> None:
 def test_a_sampler_needs_a_positive_tick_and_period(every: int, period: int) -> None:
     with pytest.raises(ValueError, match='must be >= 1'):
         ViewSampler((1,), [], period, every)
+
+
+def test_only_samples_a_snapshot_can_still_show_are_wanted() -> None:
+    sampler = ViewSampler((1,), [], PERIOD, every=10)
+    assert sampler.wants(0) and sampler.wants(3 * PERIOD) and not sampler.wants(PERIOD // 2)
+    feed(sampler, 0, ids=(1,))
+    assert sampler.snapshot() is not None
+    assert [k for k in range(25) if sampler.wants(k * PERIOD)] == list(range(10, 25))
+    assert [k for k in range(25) if sampler.wants_centre(k * PERIOD)] == [10, 20]
+
+
+@pytest.mark.parametrize('little_endian', [True, False])
+def test_the_header_stamp_is_read_from_the_serialized_bytes(little_endian: bool) -> None:
+    from rclpy.serialization import serialize_message
+
+    from formation_ctrl.ros.convert import time_msg
+    from formation_msgs.msg import TrackingError
+
+    msg = TrackingError(robot_id=2, step=7)
+    msg.header.stamp = time_msg(12_345_000_000)
+    data = serialize_message(msg)
+    if not little_endian:  # the same stamp in a big-endian CDR encapsulation
+        head = bytes([0, 0, 0, 0]) + (12).to_bytes(4, 'big') + (345_000_000).to_bytes(4, 'big')
+        data = head + data[12:]
+    assert header_stamp_ns(data) == 12_345_000_000
+    with pytest.raises(ValueError, match='too short to hold a stamp'):
+        header_stamp_ns(data[:8])
+
+
+@pytest.mark.parametrize(('lost', 'shown'), [(None, 30), (30, 31), (31, 30)])
+def test_from_a_batch_the_newest_tick_reached_is_shown_or_the_first_step_after_it(
+    lost: int | None, shown: int
+) -> None:
+    sampler = ViewSampler((1, 2), [], PERIOD, every=10)
+    for k in range(35):
+        feed(sampler, k, ids=(1, 2) if k != lost else (1,))
+    snap = sampler.snapshot()
+    assert snap is not None and snap.t_ns == shown * PERIOD
+    assert sampler.snapshot() is None  # nothing newer until the next tick
+    feed(sampler, 40)
+    later = sampler.snapshot()
+    assert later is not None and later.t_ns == 40 * PERIOD
+
+
+@pytest.mark.parametrize('frame', ['', 'w', 'wor', 'world', 'world_', 'a/very/long/frame'])
+@pytest.mark.parametrize('child', ['', 'r', 'robot1/base_link', 'robot12/base_link_'])
+def test_the_pose_read_from_odometry_bytes_is_the_decoded_one(frame: str, child: str) -> None:
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+
+    from formation_ctrl.ros.convert import fill_odometry
+
+    msg = fill_odometry(Odometry(), 3_005_000_000, np.array([1.25, -7.5, 2.9]), 0.4, -0.1)
+    msg.header.frame_id, msg.child_frame_id = frame, child
+    msg.pose.covariance[0] = 123.0  # never read as a pose
+    t_ns, x, y, yaw = odometry_pose(serialize_message(msg))
+    assert (t_ns, x, y) == (3_005_000_000, 1.25, -7.5)
+    assert yaw == pytest.approx(2.9, abs=1e-12)

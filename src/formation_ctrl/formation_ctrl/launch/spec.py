@@ -116,7 +116,8 @@ ROLES: Mapping[str, Role] = {
             name log_time flush_period compression chunk_size qos_depth report_period drain_quiet
             drain_timeout""")),
         Role('observer', 'the observer', 'formation_ctrl', 'observer',
-             _names('scenario scenario_digest rate trail_length sigma_good sigma_bad')),
+             _names("""scenario scenario_digest rate trail_length sigma_good sigma_bad
+                 poll_rate queue_depth""")),
         Role('viewer', 'the live view', 'formation_ctrl', 'viewer',
              _names('host port exclude discovery_period poll_period')),
     )

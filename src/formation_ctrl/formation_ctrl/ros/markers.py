@@ -27,6 +27,7 @@ them: same namespace and id); :func:`clear_markers` deletes every marker (sent a
 from __future__ import annotations
 
 import math
+import struct
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -42,6 +43,8 @@ from .convert import time_msg
 
 __all__ = [
     'MarkerStyle',
+    'header_stamp_ns',
+    'odometry_pose',
     'Snapshot',
     'ViewSampler',
     'clear_markers',
@@ -259,6 +262,42 @@ def clear_markers() -> MarkerArray:
     return MarkerArray(markers=[m])
 
 
+_STAMP = {0: struct.Struct('>iI'), 1: struct.Struct('<iI')}
+
+
+def header_stamp_ns(data: bytes | memoryview) -> int:
+    """The header stamp [ns] of a CDR-serialized message whose first field is a
+    ``std_msgs/Header``, read without deserializing it (the ``int32 sec, uint32 nanosec``
+    after the 4-byte encapsulation header, in the byte order it names; the recording layer's
+    :func:`formation_ctrl.recording.types.stamp_ns` reads bags the same way)."""
+    if len(data) < 12:
+        raise ValueError(f'a {len(data)}-byte message is too short to hold a stamp')
+    sec, nanosec = _STAMP[data[1] & 1].unpack_from(data, 4)
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+_DOUBLES = {0: struct.Struct('>7d'), 1: struct.Struct('<7d')}
+_LENGTH = {0: struct.Struct('>I'), 1: struct.Struct('<I')}
+
+
+def odometry_pose(data: bytes | memoryview) -> tuple[int, float, float, float]:
+    """``(t_ns, x [m], y [m], yaw [rad])`` of a CDR-serialized ``nav_msgs/Odometry``, read
+    from the bytes (decoding the whole message, covariances and all, costs a hundred times
+    more). Plain CDR after the 4-byte encapsulation header: the stamp, two strings (a length
+    that counts the final NUL, then the bytes, each length aligned to 4), then the pose's
+    seven doubles aligned to 8 from the start of the payload."""
+    little = data[1] & 1
+    t_ns = header_stamp_ns(data)
+    at = 8
+    for _ in range(2):  # header.frame_id, child_frame_id
+        at += -at % 4
+        (length,) = _LENGTH[little].unpack_from(data, 4 + at)
+        at += 4 + length
+    at += -at % 8
+    x, y, _, _, _, qz, qw = _DOUBLES[little].unpack_from(data, 4 + at)
+    return t_ns, x, y, 2.0 * math.atan2(qz, qw)
+
+
 class _Series:
     """Values by step, at most ``keep`` of them (the oldest are dropped first)."""
 
@@ -280,13 +319,15 @@ class ViewSampler:
     """When the observer publishes, and what (the timing policy; no messages, no clock).
 
     Viewer ticks are the control steps whose number is a multiple of ``every`` (a tick every
-    ``every * period_ns`` ns of sim time). :meth:`snapshot` returns a :class:`Snapshot` of the
-    newest step at which every robot's pose and error are in, once that step reaches the next
-    tick (so the view follows the run at the viewer rate, whatever arrives late or is lost),
-    else None. Its V is that of the newest step, up to the snapshot's, with every robot's share
-    (the controllers publish their status every few steps). Trails hold the positions of the
-    last ``trail_ticks`` snapshots. Samples of steps before the last snapshot are dropped; at
-    most ``keep`` steps are held per series. Stamps that are no step time are ignored.
+    ``every * period_ns`` ns of sim time). Once every robot's pose and error of a step at or
+    after the next tick are in, :meth:`snapshot` returns a :class:`Snapshot` of the newest tick
+    so reached: of the tick step itself when it is complete, else of the first complete step
+    after it (a sample lost or late); else None. So the view follows the run at the viewer
+    rate, skipping ticks it is too late for, whatever arrives in which batch. Its V is that of
+    the newest step, up to the snapshot's, with every robot's share (the controllers publish
+    their status every few steps). Trails hold the positions of the last ``trail_ticks``
+    snapshots. Samples of steps before the last snapshot are dropped; at most ``keep`` steps
+    are held per series. Stamps that are no step time are ignored.
     """
 
     def __init__(
@@ -314,6 +355,18 @@ class ViewSampler:
         }
         self.last_step = -1
         self.next_tick = 0
+
+    def wants(self, t_ns: int) -> bool:
+        """Whether a pose or error stamped ``t_ns`` can still be shown (a step time at or after
+        the next tick): the observer decodes only those messages."""
+        k, rest = divmod(int(t_ns), self.period_ns)
+        return rest == 0 and k >= self.next_tick
+
+    def wants_centre(self, t_ns: int) -> bool:
+        """Whether the virtual centre stamped ``t_ns`` is one a snapshot shows (a tick step
+        not shown yet; the centre of a snapshot taken off a tick is left out)."""
+        k, rest = divmod(int(t_ns), self.period_ns)
+        return rest == 0 and k % self.every == 0 and k > self.last_step
 
     def _put(self, series: _Series | None, t_ns: int, value: tuple[float, ...]) -> None:
         k, rest = divmod(int(t_ns), self.period_ns)
@@ -358,7 +411,8 @@ class ViewSampler:
             common = have if common is None else common & have
         if not common or max(common) < self.next_tick:
             return None
-        k = max(common)
+        tick = max(common) // self.every * self.every
+        k = min(s for s in common if s >= max(tick, self.next_tick))
         poses = np.array([self._poses[i].values[k] for i in self.robot_ids], dtype=np.float64).T
         errors = np.array([self._errors[i].values[k] for i in self.robot_ids]).T
         for col, i in enumerate(self.robot_ids):
