@@ -135,3 +135,23 @@ def test_the_static_frame_puts_world_at_map_unchanged() -> None:
         ifc.WORLD_FRAME,
     )
     assert _pose_of(transform) == (0.0, 0.0, 0.0)
+
+
+def test_the_viewer_topics_are_in_the_interface_table_but_not_recorded_by_default() -> None:
+    assert ifc.topic_of('/tf') is ifc.TF and ifc.topic_of('/tf_static') is ifc.TF_STATIC
+    assert ifc.topic_of('/markers') is ifc.MARKERS
+    assert ifc.topic_of('/a/markers', '/a') is ifc.MARKERS  # relative: moves with the stack
+    assert ifc.topic_of('/diagnostics', '/a') is ifc.DIAGNOSTICS  # absolute, as tf2's /tf
+    assert not set(ifc.VIEWER_TOPICS) & set(ifc.stack_topic_table([1, 2]).values())
+    assert (ifc.TF.qos.durability, ifc.TF.qos.depth) == ('volatile', 100)  # tf2_ros' profile
+    assert ifc.TF_STATIC.qos == ifc.LATEST  # tf2_ros' static profile: latched, 1 deep
+
+
+def test_frame_names_are_tf2_names_without_a_leading_slash() -> None:
+    assert ifc.base_link_frame(3) == 'robot3/base_link'
+    assert ifc.desired_frame(3) == 'robot3/desired'
+    assert (ifc.WORLD_FRAME, ifc.MAP_FRAME, ifc.VIRTUAL_CENTRE_FRAME) == (
+        'world',
+        'map',
+        'virtual_centre',
+    )
