@@ -21,7 +21,13 @@ from rosbags.typesys import Stores, get_typestore
 from formation_ctrl.recording.errors import BagError
 from formation_ctrl.recording.reader import MessageDecoder, open_bag, read_messages
 from formation_ctrl.recording.types import MessageTypes
-from formation_ctrl.recording.writer import BagWriter, custom_record
+from formation_ctrl.recording.writer import (
+    BagWriter,
+    bag_metadata,
+    custom_record,
+    metadata_yaml,
+    serialized_metadata,
+)
 from formation_ctrl.ros.interfaces import LATEST, STACK, stack_topic_table
 
 from .bag_helpers import ROBOTS, clock, odometry, small_bag, stack_bag, tracking_error
@@ -195,3 +201,18 @@ def test_the_rosbag2_record_holds_the_bag_metadata_itself_as_rosbag2_writes_it(t
     assert record['message_count'] == 21 and record['relative_file_paths'] == ['b_0.mcap']
     assert record['custom_data'] == {'scenario_name': 'unit'}
     assert records['formation_ctrl'] == custom_record({'scenario_name': 'unit'})
+
+
+@pytest.mark.parametrize(
+    'text',
+    [
+        'name: x\nrobots:\n  - id: 1\n',
+        '  leading spaces\n\ttab, "quotes", \'apostrophes\', ü, 🙂 and a #\n' + 'long ' * 60,
+        '|\n> - ? : {} [] & * ! % @ `',
+    ],
+)
+def test_metadata_yaml_nests_the_record_text_without_changing_a_value(text):
+    info = bag_metadata('b_0.mcap', [], 0, 0, {'scenario_yaml': text, 'k': 'v'})
+    record = yaml.safe_load(serialized_metadata(info))
+    assert record == info
+    assert yaml.safe_load(metadata_yaml(info)) == {'rosbag2_bagfile_information': info}

@@ -107,6 +107,8 @@ _PARSERS: Mapping[int, Callable[[ReadDataStream], McapRecord]] = {
     Opcode.SUMMARY_OFFSET: SummaryOffset.read,
 }
 _IN_CHUNKS = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE)
+#: A message record's fixed fields: channel id, sequence, log time, publish time.
+_MESSAGE = struct.Struct('<HIQQ')
 #: What a damaged record makes the mcap record parsers (and the decompressors) raise.
 _PARSE_ERRORS = (
     McapError,
@@ -251,7 +253,13 @@ def chunk_contents(chunk: Chunk, offset: int, strict: bool) -> tuple[list[McapRe
             opcode, body, nxt = read_frame(data, pos, len(data))
         except DamageError as exc:
             raise DamageError(offset, f'holds {exc.what} at byte {pos} of its records') from None
-        if opcode in _IN_CHUNKS:
+        if opcode == Opcode.MESSAGE:
+            if nxt - body < _MESSAGE.size:
+                raise DamageError(offset, f'holds a message record of {nxt - body} bytes')
+            channel_id, sequence, log_time, publish_time = _MESSAGE.unpack_from(data, body)
+            payload = data[body + _MESSAGE.size : nxt]
+            records.append(Message(channel_id, log_time, payload, publish_time, sequence))
+        elif opcode in _IN_CHUNKS:
             record = parse_record(opcode, data[body:nxt], offset)
             if record is not None:
                 records.append(record)
@@ -277,7 +285,11 @@ class ChunkRef:
 
 @dataclass(frozen=True)
 class McapIndex:
-    """What a complete MCAP file holds, verified (see the module docstring)."""
+    """What a complete MCAP file holds, verified (see the module docstring).
+
+    ``summary_rebuilt``: the summary was damaged and the index comes from a scan of the intact
+    data section (said in ``notes``).
+    """
 
     path: Path
     profile: str
@@ -292,6 +304,7 @@ class McapIndex:
     metadata: Mapping[str, Mapping[str, str]]
     data_crc_checked: bool
     notes: tuple[str, ...] = ()
+    summary_rebuilt: bool = False
 
     @property
     def strict(self) -> bool:
@@ -566,7 +579,8 @@ def _load(view: McapView) -> McapIndex:
     if problem or not footer.summary_start:
         if problem:
             notes.append(f'{problem}: the index was rebuilt from the intact data section')
-        return _from_scan(view, header, _scan_data(view, data_end, strict), data_checked, notes)
+        scan = _scan_data(view, data_end, strict)
+        return _from_scan(view, header, scan, data_checked, notes, bool(problem))
     return _from_summary(view, header, parts, data_end, data_checked, notes)
 
 
@@ -578,7 +592,12 @@ def _stored_chunk_crc(view: McapView, offset: int) -> int:
 
 
 def _from_scan(
-    view: McapView, header: Header, scan: _Scan, data_checked: bool, notes: list[str]
+    view: McapView,
+    header: Header,
+    scan: _Scan,
+    data_checked: bool,
+    notes: list[str],
+    rebuilt: bool,
 ) -> McapIndex:
     return McapIndex(
         path=view.path,
@@ -594,6 +613,7 @@ def _from_scan(
         metadata=scan.metadata,
         data_crc_checked=data_checked,
         notes=tuple(notes),
+        summary_rebuilt=rebuilt,
     )
 
 

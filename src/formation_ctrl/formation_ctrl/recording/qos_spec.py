@@ -12,9 +12,10 @@ lifespan and lease duration are infinite and liveliness automatic, as rclpy's de
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Sequence
 from enum import Enum
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import yaml
 from rosbags.interfaces import (
@@ -81,11 +82,24 @@ def channel_qos(text: str | Sequence[Any], where: str) -> list[Qos]:
 
     Raises :class:`BagError` naming ``where`` if it is not a list of complete profiles.
     """
-    items: str | list[Any] = text if isinstance(text, str) else list(text)
     try:
-        return parse_qos(items)
-    except (ReaderError, KeyError, TypeError, ValueError) as exc:
+        if isinstance(text, str):
+            return list(_parse_text(text))
+        return parse_qos(list(cast('Sequence[QosDict]', text)))
+    except (ReaderError, KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
         raise BagError(f'{where}: offered_qos_profiles is not a list of profiles: {exc}') from exc
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_text(text: str) -> tuple[Qos, ...]:
+    """Profiles of a YAML string, parsed once per distinct string (rosbags would parse it with
+    ruamel.yaml in pure Python: a bag of 20 topics took 0.1 s to open)."""
+    if not text:
+        return ()
+    return tuple(parse_qos(yaml.load(text, Loader=_LOADER)))  # noqa: S506 (a safe loader)
+
+
+_LOADER: Any = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
 def parse_qos_profiles(text: str | Sequence[Any], where: str) -> list[QosSpec]:

@@ -16,6 +16,7 @@ then raises a :class:`BagError` saying "run scripts/bag_repair.sh".
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -145,10 +146,20 @@ _LOADER: Any = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
 def _parse_yaml(text: str, where: str) -> Any:
+    """The YAML document ``text``, parsed once per distinct text (a bag's two copies of its
+    metadata are read each time it is opened): shared, so never modified by its readers."""
+    parsed = _cached_yaml(text)
+    if isinstance(parsed, yaml.YAMLError | RecursionError):
+        raise BagError(f'{where}: not valid YAML: {shorten(str(parsed), 200)}')
+    return parsed
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_yaml(text: str) -> Any:
     try:
         return yaml.load(text, Loader=_LOADER)  # noqa: S506 (a safe loader)
     except (yaml.YAMLError, RecursionError) as exc:
-        raise BagError(f'{where}: not valid YAML: {shorten(str(exc), 200)}') from None
+        return exc
 
 
 def load_metadata_yaml(path: Path) -> dict[str, Any]:
@@ -375,24 +386,35 @@ def read_messages(
 _DECODE_ERRORS = (SerdeError, struct.error, IndexError, ValueError, KeyError, TypeError)
 
 
+@functools.lru_cache(maxsize=16)
+def _typestore(definitions: tuple[tuple[str, str], ...]) -> Typestore | str:
+    """A typestore of ``(type name, ros2msg definition)`` pairs, built once per distinct set
+    (rosbags generates and compiles code for each type: the costly part of decoding a bag);
+    what is wrong with a definition if one does not parse."""
+    store: Typestore = get_typestore(Stores.EMPTY)
+    for type_name, definition in definitions:
+        if type_name in store.fielddefs:
+            continue
+        try:
+            types = get_types_from_msg(definition, type_name)
+            store.register({k: v for k, v in types.items() if k not in store.fielddefs})
+        except TypesysError as exc:
+            return f'cannot parse the definition of {type_name}: {exc}'
+    return store
+
+
 class MessageDecoder:
     """Deserializes the CDR messages of a bag with the definitions stored in the bag."""
 
     def __init__(self, info: BagInfo) -> None:
         self._path = info.path
-        self._store: Typestore = get_typestore(Stores.EMPTY)
-        for topic in info.topics.values():
-            if not topic.definition or topic.type_name in self._store.fielddefs:
-                continue
-            try:
-                types = get_types_from_msg(topic.definition, topic.type_name)
-                self._store.register(
-                    {k: v for k, v in types.items() if k not in self._store.fielddefs}
-                )
-            except TypesysError as exc:
-                raise BagError(
-                    f'bag {info.path}: cannot parse the definition of {topic.type_name}: {exc}'
-                ) from exc
+        definitions = sorted(
+            {(t.type_name, t.definition) for t in info.topics.values() if t.definition}
+        )
+        store = _typestore(tuple(definitions))
+        if isinstance(store, str):
+            raise BagError(f'bag {info.path}: {store}')
+        self._store = store
 
     def decode(self, data: bytes, type_name: str) -> Any:
         """The message as a rosbags dataclass (field names as in the .msg file)."""

@@ -57,6 +57,7 @@ from formation_ctrl.recording.mcap_file import (
 )
 from formation_ctrl.recording.qos_spec import channel_qos
 from formation_ctrl.recording.reader import (
+    BagInfo,
     find_mcap,
     load_metadata_yaml,
     open_bag,
@@ -289,15 +290,18 @@ def _storage(path: Path) -> tuple[Path, Path]:
     return path, mcap_path
 
 
-def _problem(path: Path) -> str | None:
-    """Why ``path`` (a bag directory or MCAP file) does not read back, or None."""
+def _check(path: Path) -> BagInfo | str:
+    """``path`` (a bag directory or MCAP file) opened, if it reads back completely and its
+    summary is intact; else why not."""
     try:
         info = open_bag(path)
         for _ in read_messages(info):
             pass
     except BagError as exc:
         return str(exc)
-    return None
+    if info.index is not None and info.index.summary_rebuilt:
+        return '; '.join(info.notes)
+    return info
 
 
 def _old_metadata(meta_path: Path) -> dict[str, Any]:
@@ -467,8 +471,9 @@ def _write(
     custom: Mapping[str, str],
     old: Mapping[str, Any],
     where: str,
-) -> tuple[_Copy, list[TopicRecord]]:
-    """Write the new MCAP file ``tmp`` (to be renamed ``mcap_name``) from a scan."""
+) -> tuple[_Copy, list[TopicRecord], str]:
+    """Write the new MCAP file ``tmp`` (to be renamed ``mcap_name``) from a scan; returns the
+    copy, the topics and the bag metadata's text (the MCAP rosbag2 record)."""
     compression = next((_COMPRESSION_NAMES.get(c, 'none') for _, _, c in scan.chunks), 'none')
     header = scan.header or Header('ros2', f'{OUR_LIBRARY} repair')
     with open(tmp, 'xb') as out:
@@ -490,11 +495,12 @@ def _write(
         info = bag_metadata(
             mcap_name, topics, min(times, default=0), max(times, default=0), custom
         )
-        writer.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': serialized_metadata(info)})
+        text = serialized_metadata(info)
+        writer.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': text})
         writer.finish()
         out.flush()
         os.fsync(out.fileno())
-    return copy, topics
+    return copy, topics, text
 
 
 def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> RepairReport:
@@ -512,10 +518,13 @@ def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> Re
     label = f'bag {path}'
     complete = is_complete(mcap_path)
     meta_path = bag_dir / 'metadata.yaml'
-    mcap_problem = _problem(mcap_path) if complete else 'not closed cleanly'
-    if mcap_problem is None and not force:
-        if _problem(bag_dir) is None:
-            intact = open_bag(bag_dir)
+    mcap_check = _check(mcap_path) if complete else 'not closed cleanly'
+    if isinstance(mcap_check, BagInfo) and not force and meta_path.is_file():
+        try:
+            intact = open_bag(bag_dir)  # its messages were read back through mcap_check
+        except BagError:
+            pass  # metadata.yaml is wrong: rebuilt below
+        else:
             counts = {name: topic.count for name, topic in intact.topics.items()}
             chunks = len(intact.index.chunks) if intact.index is not None else 0
             return RepairReport(bag_dir, INTACT, True, intact.message_count, chunks, counts)
@@ -536,16 +545,15 @@ def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> Re
         )
     declared = _declared(scan, old, f'{label}: {mcap_path}')
     custom = dict(checked or old.get('custom_data') or declared.get('custom_data') or {})
-    damaged = not complete or mcap_problem is not None
+    damaged = not isinstance(mcap_check, BagInfo)
     if damaged:
         custom['repaired'] = 'true'
     where = f'{label}: {mcap_path}'
-    if mcap_problem is None and not force:
+    if isinstance(mcap_check, BagInfo) and not force:
         copy = _Copy(scan, None)
         copy.messages()
         topics = _topic_records(scan, copy.kept, declared, where)
-        index = open_bag(mcap_path).index
-        start, end = (index.start_ns, index.end_ns) if index is not None else (0, 0)
+        start, end = mcap_check.start_ns, mcap_check.end_ns
         write_atomically(
             meta_path, metadata_yaml(bag_metadata(mcap_path.name, topics, start, end, custom))
         )
@@ -559,7 +567,7 @@ def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> Re
     tmp.unlink(missing_ok=True)
     done = False
     try:
-        copy, topics = _write(tmp, mcap_path.name, scan, custom, declared, where)
+        copy, topics, text = _write(tmp, mcap_path.name, scan, custom, declared, where)
         kept = sum(copy.kept.values())
         written = open_bag(tmp)
         if sum(1 for _ in read_messages(written)) != kept:
@@ -574,8 +582,7 @@ def repair_bag(path: Path | str, backup: bool = True, force: bool = False) -> Re
     finally:
         if not done:
             tmp.unlink(missing_ok=True)
-    meta = bag_metadata(mcap_path.name, topics, written.start_ns, written.end_ns, custom)
-    write_atomically(meta_path, metadata_yaml(meta))
+    write_atomically(meta_path, metadata_yaml(text))
     counts = {t.name: t.count for t in topics}
     write_counts(bag_dir, counts, clean=not damaged)
     dropped, basis = _dropped(scan, copy.kept, copy.unknown)

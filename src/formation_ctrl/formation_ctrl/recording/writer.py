@@ -33,7 +33,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO
+from typing import IO, Any
 
 import yaml
 from mcap.writer import CompressionType, Writer
@@ -175,15 +175,23 @@ def bag_metadata(
     }
 
 
-def metadata_yaml(info: Metadata) -> str:
-    """The text of metadata.yaml: the mapping under ``rosbag2_bagfile_information``."""
-    return yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False)
+#: PyYAML's safe dumper, in C when libyaml is there.
+_DUMPER: Any = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+
+
+def metadata_yaml(info: Metadata | str) -> str:
+    """The text of metadata.yaml: the mapping under ``rosbag2_bagfile_information`` (from the
+    mapping, or from its :func:`serialized_metadata` text, indented: block YAML nests by
+    indentation alone, so the text need not be dumped twice)."""
+    text = serialized_metadata(info) if not isinstance(info, str) else info
+    nested = ''.join(f'  {line}' if line.strip() else line for line in text.splitlines(True))
+    return 'rosbag2_bagfile_information:\n' + nested
 
 
 def serialized_metadata(info: Metadata) -> str:
     """``serialized_metadata`` of the MCAP ``rosbag2`` record: the mapping itself, unwrapped
     (rosbag2_storage_mcap's ``update_metadata`` and ``read_metadata``)."""
-    return yaml.safe_dump(info, sort_keys=False)
+    return yaml.dump(info, Dumper=_DUMPER, sort_keys=False, allow_unicode=True)
 
 
 def write_counts(bag_dir: Path, counts: Mapping[str, int], clean: bool) -> Path:
@@ -343,11 +351,10 @@ class BagWriter:
         info = bag_metadata(
             self.mcap_path.name, records, self.start_ns or 0, self.end_ns or 0, self.custom_data
         )
-        self._writer.add_metadata(
-            ROSBAG2_RECORD, {'serialized_metadata': serialized_metadata(info)}
-        )
+        text = serialized_metadata(info)
+        self._writer.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': text})
         self._writer.finish()
         self._file.close()
-        write_atomically(self.path / 'metadata.yaml', metadata_yaml(info))
+        write_atomically(self.path / 'metadata.yaml', metadata_yaml(text))
         write_counts(self.path, self.counts, clean=True)
         return self.counts
