@@ -1,10 +1,11 @@
 """A real run of the stack (scripts/run.sh --lockstep) recorded, decoded and plotted.
 
-The bag must hold every control step of every robot from the first one, decode with the
-independent reader (mcap + mcap-ros2-support), and plot.sh's numbers must agree with the
-reference simulator: the lockstep run computes each step with exactly the calls the reference
-makes, so the stated tolerance is 1e-9 m for positions and errors, 1e-9 relative for inputs
-and V, and equal sample times for the settling times.
+The recorder writes zstd chunks (run.sh --param recorder:compression:=zstd). The bag must hold
+every control step of every robot from the first one, decode with the independent readers
+(mcap + mcap-ros2-support, rosbags' AnyReader with the bag's own definitions) and ours, and
+plot.sh's numbers must agree with the reference simulator: the lockstep run computes each step
+with exactly the calls the reference makes, so the stated tolerance is 1e-9 m for positions and
+errors, 1e-9 relative for inputs and V, and equal sample times for the settling times.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
 
 from formation_ctrl.analysis.run_data import from_bag, from_run_result
 from formation_ctrl.cli.plot_cli import main as plot_main
@@ -36,7 +39,8 @@ def test_a_lockstep_run_is_recorded_completely_and_its_plots_agree_with_the_refe
     stack.start(
         'run',
         [str(SCRIPTS / 'run.sh'), str(SCENARIO), '--lockstep', '--duration', str(DURATION)]
-        + ['--bag', str(bag), '--logs', str(tmp_path / 'logs')],
+        + ['--bag', str(bag), '--logs', str(tmp_path / 'logs')]
+        + ['--param', 'recorder:compression:=zstd'],
     )
     assert stack.wait('run', 150) == 0, stack.log('run')
 
@@ -44,14 +48,22 @@ def test_a_lockstep_run_is_recorded_completely_and_its_plots_agree_with_the_refe
     steps = round(DURATION / scenario.period) + 1
     decoded: dict[str, list] = defaultdict(list)
     with open(find_mcap(bag), 'rb') as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        assert {c.compression for c in reader.get_summary().chunk_indexes} == {'zstd'}
         for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
             decoded[channel.topic].append(msg)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.EMPTY)) as rosbags:
+        steps_by_rosbags = [
+            rosbags.deserialize(raw, c.msgtype).step
+            for c, _, raw in rosbags.messages()
+            if c.topic == '/robot1/tracking_error'
+        ]
     report = json.loads((bag / 'counts.json').read_text())
     assert report['closed_cleanly']
     assert {t: len(v) for t, v in decoded.items()} == {
         t: n for t, n in report['topics'].items() if n
     }
+    assert steps_by_rosbags == [m.step for m in decoded['/robot1/tracking_error']]
     for i in ROBOTS:
         for name in ('tracking_error', 'step_cmd'):
             got = [m.step for m in decoded[f'/robot{i}/{name}']]

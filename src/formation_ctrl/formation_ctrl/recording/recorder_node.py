@@ -52,7 +52,7 @@ from formation_ctrl.recording.errors import BagError
 from formation_ctrl.recording.provenance import code_version
 from formation_ctrl.recording.timing import LOG_TIME_POLICIES, LogTimes, drained
 from formation_ctrl.recording.types import MessageTypes
-from formation_ctrl.recording.writer import BagWriter
+from formation_ctrl.recording.writer import COMPRESSIONS, BagWriter
 from formation_ctrl.ros.convert import import_message_type
 from formation_ctrl.ros.interfaces import RECORDER_NODE, QosSpec, stack_topic_table, topic_of
 from formation_ctrl.ros.params import DIGEST_HELP, Param, load_parameters
@@ -93,6 +93,10 @@ def _log_time_policy(value: str) -> str | None:
     return None if value in LOG_TIME_POLICIES else f'is not one of {", ".join(LOG_TIME_POLICIES)}'
 
 
+def _compression(value: str) -> str | None:
+    return None if value in COMPRESSIONS else f'is not one of {", ".join(COMPRESSIONS)}'
+
+
 _DAY = 86400.0
 PARAMETERS = (
     Param('topics', [''], 'topics to record, by full name (empty strings are ignored)'),
@@ -108,7 +112,12 @@ PARAMETERS = (
         'log_time', 'stamp', '"stamp" (header stamp, /clock) or "receive"', check=_log_time_policy
     ),
     Param('flush_period', 0.25, 'longest time data stays in memory [s]', low=1e-3, high=_DAY),
-    Param('compression', 'none', 'MCAP chunk compression: "none" or "lz4"'),
+    Param(
+        'compression',
+        'none',
+        'MCAP chunk compression: "none", "lz4" or "zstd"',
+        check=_compression,
+    ),
     Param('chunk_size', 1 << 20, 'MCAP chunk size bound [bytes]', low=1, high=1e9),
     Param('qos_depth', 1000, 'history depth of the recording subscriptions', low=1, high=1e6),
     Param('report_period', 1.0, 'period of /recorder/counts [s]', low=1e-3, high=_DAY),
@@ -416,7 +425,7 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
     parser.add_argument('--name', help='bag name prefix (default: scenario name)')
     parser.add_argument('--log-time', choices=LOG_TIME_POLICIES, help='log time policy')
     parser.add_argument('--flush-period', type=float, help='flush period [s] (default 0.25)')
-    parser.add_argument('--compression', choices=('none', 'lz4'), help='chunk compression')
+    parser.add_argument('--compression', choices=list(COMPRESSIONS), help='chunk compression')
     parser.add_argument('--qos-depth', type=int, help='subscription depth (default 1000)')
     args = parser.parse_args(argv)
     values: dict[str, Any] = {
