@@ -284,7 +284,8 @@ def test_the_next_process_starts_only_once_the_server_is_up_and_the_server_stops
 
 
 @pytest.mark.parametrize(
-    ('mode', 'timeout', 'why'), [('exit', 20.0, 'exit 1 (failed)'), ('silent', 2.0, 'not ready in time')]
+    ('mode', 'timeout', 'why'),
+    [('exit', 20.0, 'exit 1 (failed)'), ('silent', 2.0, 'not ready in time')],
 )
 def test_a_server_that_never_gets_ready_fails_the_start_and_nothing_else_starts(
     monkeypatch, tmp_path, mode, timeout, why
@@ -303,3 +304,34 @@ def test_a_server_stopping_cleanly_is_no_failure(tmp_path):
     result, out, _ = run_stack(server_stack(tmp_path, 'ready'))
     assert result.exits['discovery_server'].code == 0
     assert not result.exits['discovery_server'].failed, out
+
+
+# --- the group process's own arguments -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ('args', 'expected'),
+    [(['3'], ((3,), '/')), (['1', '2', '5', '--stack', '/fleet'], ((1, 2, 5), '/fleet'))],
+)
+def test_a_group_takes_robot_ids_and_a_stack_namespace(args, expected):
+    from formation_ctrl.ros.controller_group import parse_group_args
+
+    assert parse_group_args(args) == expected
+
+
+@pytest.mark.parametrize(
+    ('args', 'message'),
+    [
+        ([], 'the following arguments are required: ROBOT'),
+        (['0'], 'robot ids must be >= 1 (got 0)'),
+        (['1', '2', '1'], 'robot ids must be distinct (got 1 2 1)'),
+        (['1', '--stack', 'fleet'], "--stack 'fleet': must be an absolute namespace"),
+    ],
+)
+def test_a_group_refuses_bad_robot_ids_with_exit_2(capsys, args, message):
+    from formation_ctrl.ros.controller_group import parse_group_args
+
+    with pytest.raises(SystemExit) as stop:
+        parse_group_args(args)
+    assert stop.value.code == 2
+    assert message in capsys.readouterr().err
