@@ -152,8 +152,8 @@ def test_the_perturb_client_exits_3_when_no_service_answers_in_time(stack):
 @pytest.mark.parametrize(
     ('args', 'fragment'),
     [
-        (('-1', '0', '0'), 'ROBOT=-1 must be a robot id'),
-        (('x', '0', '0'), "invalid int value: 'x'"),
+        (('-1', '0', '0'), 'robot_id=-1 is not a robot id'),
+        (('x', '0', '0'), "argument robot: 'x' is not a decimal integer"),
         (('1', '0'), 'the following arguments are required: dy'),
     ],
 )
@@ -161,3 +161,36 @@ def test_the_perturb_client_exits_2_on_bad_arguments_naming_them(stack, args, fr
     bad = perturb_sh(stack, *args)
     assert bad.returncode == 2, bad.stdout + bad.stderr
     assert fragment in bad.stderr
+
+
+#: Arguments out of range (core.perturbation) and what perturb.sh says. Before the range
+#: checks: 4294967297 displaced robot 1 (exit 0), 12345678901234567890 was wrapped to robot
+#: 3944680146, an id past 2**64 gave a SystemError traceback, 1e308 was sent (the simulator then
+#: aborted on a non-finite command), and a timeout of -1, 0 or nan sent the request anyway or
+#: claimed that no service existed (exit 3).
+OUT_OF_RANGE = [
+    (('4294967297', '0.5', '0'), 'robot_id=4294967297 is not a robot id'),
+    (('12345678901234567890', '0.5', '0'), 'robot_id=12345678901234567890 is not a robot id'),
+    (('99999999999999999999', '0.5', '0'), 'robot_id=99999999999999999999 is not a robot id'),
+    (('0', '0.5', '0'), 'robot_id=0 is not a robot id'),
+    (('1', '1e308', '0'), r'dx=1e+308 is out of range: |dx| <= 1000 m'),
+    (('1', '0', 'nan'), 'dy=nan is not a finite number'),
+    (('1', '0', '0', '1e400'), 'dtheta=inf is not a finite number'),
+    (('1', '0', '0', '-100.5'), 'dtheta=-100.5 is out of range: |dtheta| <= 100 rad'),
+    (('1', '0.5', '0', '--timeout', '-1'), "argument --timeout: '-1' is not a positive finite"),
+    (('1', '0.5', '0', '--timeout', '0'), "argument --timeout: '0' is not a positive finite"),
+    (('1', '0.5', '0', '--timeout', 'nan'), "argument --timeout: 'nan' is not a positive finite"),
+]
+
+
+def test_the_perturb_client_refuses_out_of_range_arguments_before_sending_anything(stack, probe):
+    stack.python('peer', PEERS / 'interface_peer.py', 'std_msgs/msg/Empty', '/in', '/out')
+    probe.call(Perturb, '/perturb', Perturb.Request(robot_id=2))  # the service is up
+    problems = []
+    for args, fragment in OUT_OF_RANGE:
+        bad = perturb_sh(stack, *args)
+        if bad.returncode != 2 or fragment not in bad.stderr or 'Traceback' in bad.stderr:
+            problems.append(f'{args}: exit {bad.returncode}: {bad.stdout + bad.stderr}')
+    assert not problems, '\n'.join(problems)
+    untouched = probe.call(Perturb, '/perturb', Perturb.Request(robot_id=1))
+    assert (untouched.x, untouched.y, untouched.theta) == (0.0, 0.0, 0.0)  # nothing was sent
