@@ -11,14 +11,25 @@ import numpy as np
 import pytest
 
 from unicycle_sim.collisions import ProximityMonitor
+from unicycle_sim.pacing import HopStats
 from unicycle_sim.stepper import PeriodStats
-from unicycle_sim.summary import ProximitySummary, RunSummary, write_summary
+from unicycle_sim.summary import FORMAT, ProximitySummary, RunSummary, write_summary
 
+#: Format 1's keys, then those format 2 added.
 KEYS = [
     'format', 'scenario', 'mode', 'exit_code', 'reason', 'robots', 'steps', 'sim_time',
     'wall_time', 'steps_per_second', 'real_time_factor', 'deadline_misses', 'robot_steps',
     'period_ms', 'stopped_robots', 'proximity',
+    'deadline_miss_rate', 'tick_lateness_ms', 'step_delay_ms', 'hop_latency_ms',
 ]  # fmt: skip
+HOPS = HopStats(
+    1800,
+    1700,
+    PeriodStats(0.5, 0.4, 1.5, 3.0),
+    PeriodStats(0.25, 0.2, 1.0, 2.0),
+    PeriodStats(0.3, 0.3, 1.25, 4.0),
+    PeriodStats(1.1, 1.0, 3.5, 8.0),
+)
 
 
 def real_time_summary(**overrides: object) -> RunSummary:
@@ -35,16 +46,19 @@ def real_time_summary(**overrides: object) -> RunSummary:
         period_ms=PeriodStats(5.0, 4.9, 9.5, 20.25),
         stopped_robots=(3, 1),
         proximity=ProximitySummary((2, 3), 0.05, 1.25, (((2, 3), 7),)),
+        tick_lateness_ms=PeriodStats(0.2, 0.125, 1.5, 3.0),
+        step_delay_ms=PeriodStats(0.5, 0.25, 2.75, 4.5),
+        hops=HOPS,
     )
     args.update(overrides)
     return RunSummary.of(**args)
 
 
-def test_the_json_has_exactly_the_keys_of_format_1_in_order_with_their_values() -> None:
+def test_the_json_has_exactly_the_keys_of_format_2_in_order_with_their_values() -> None:
     data = json.loads(real_time_summary().to_json())
-    assert list(data) == KEYS
+    assert list(data) == KEYS and FORMAT == 2
     assert data == {
-        'format': 1,
+        'format': 2,
         'scenario': 'paper_tracking_connected',
         'mode': 'real_time',
         'exit_code': 0,
@@ -64,6 +78,17 @@ def test_the_json_has_exactly_the_keys_of_format_1_in_order_with_their_values() 
             'min_distance': 0.05,
             'min_time': 1.25,
             'contacts': {'2-3': 7},
+        },
+        'deadline_miss_rate': 12 / 1800,
+        'tick_lateness_ms': {'mean': 0.2, 'p50': 0.125, 'p99': 1.5, 'max': 3.0},
+        'step_delay_ms': {'mean': 0.5, 'p50': 0.25, 'p99': 2.75, 'max': 4.5},
+        'hop_latency_ms': {
+            'commands': 1800,
+            'split': 1700,
+            'odom_to_error': {'mean': 0.5, 'p50': 0.4, 'p99': 1.5, 'max': 3.0},
+            'error_to_command': {'mean': 0.25, 'p50': 0.2, 'p99': 1.0, 'max': 2.0},
+            'command_to_sim': {'mean': 0.3, 'p50': 0.3, 'p99': 1.25, 'max': 4.0},
+            'round_trip': {'mean': 1.1, 'p50': 1.0, 'p99': 3.5, 'max': 8.0},
         },
     }
 
@@ -87,6 +112,8 @@ def test_a_lockstep_summary_has_no_period_and_a_failed_one_its_code_and_reason()
         'step 4 (t = 0.020 s): no command from robot(s) 2',
     )
     assert data['period_ms'] is None and data['proximity'] is None
+    assert data['tick_lateness_ms'] is None and data['step_delay_ms'] is None
+    assert data['hop_latency_ms'] is None and data['deadline_miss_rate'] == 0.0
     assert (data['deadline_misses'], data['stopped_robots'], data['robot_steps']) == (0, [], 8)
     assert data['steps_per_second'] == 8.0 and data['real_time_factor'] == pytest.approx(0.04)
 
@@ -148,7 +175,7 @@ def test_the_summary_is_written_as_json_and_replaces_an_older_file(tmp_path: Pat
 
 def test_a_string_path_is_accepted(tmp_path: Path) -> None:
     write_summary(str(tmp_path / 's.json'), real_time_summary())
-    assert json.loads((tmp_path / 's.json').read_text())['format'] == 1
+    assert json.loads((tmp_path / 's.json').read_text())['format'] == 2
 
 
 def test_a_failed_write_leaves_the_old_file_whole_and_no_temporary_file(
@@ -184,16 +211,41 @@ def test_the_closing_log_lines_report_timing_proximity_and_real_time_steps() -> 
         'run complete: t = 3.000 s, 600 steps in 4.00 s wall (150 steps/s, real-time factor 0.75)',
         'proximity: closest approach 0.050 m (robots 2 and 3 at t = 1.250 s); 2-3: 7 steps in '
         'contact',
-        'real-time steps: period mean 5.000 ms, p99 9.500 ms, max 20.250 ms; deadline misses 12 '
-        'of 1800 robot steps (a command that had not arrived by the next step was held one step '
-        'longer)',
+        'real-time steps: period p50 4.900 ms, p99 9.500 ms, max 20.250 ms (mean 5.000); '
+        'deadline misses 12 of 1800 robot steps (0.67 %: a command that had not arrived by the '
+        'deadline was held one step longer)',
+        'schedule: steps ticked p50 0.125 ms, p99 1.500 ms, max 3.000 ms after their due time, '
+        'taken p50 0.250 ms, p99 2.750 ms, max 4.500 ms after it',
+        'hop latency p50/p99 [ms]: odometry -> error 0.400/1.500, error -> command 0.200/1.000, '
+        'command -> simulator 0.300/1.250, round trip 1.000/3.500 (1800 commands, 1700 with the '
+        "controllers' stamps)",
+    ]
+
+
+def test_without_the_controllers_stamps_the_hop_line_gives_the_round_trip_only() -> None:
+    lockstep_hops = HopStats(8, 0, None, None, None, PeriodStats(1.0, 0.75, 2.0, 2.5))
+    summary = real_time_summary(
+        period_ms=None, tick_lateness_ms=None, step_delay_ms=None, hops=lockstep_hops
+    )
+    assert summary.log_lines(0.1)[2:] == [
+        "hop latency p50/p99 [ms]: round trip 0.750/2.000 (8 commands, 0 with the controllers' "
+        'stamps)'
     ]
 
 
 def test_without_contact_or_period_the_closing_lines_say_so_or_leave_the_line_out() -> None:
-    summary = real_time_summary(period_ms=None, proximity=ProximitySummary((1, 3), 0.4, 2.0, ()))
+    summary = real_time_summary(
+        period_ms=None,
+        proximity=ProximitySummary((1, 3), 0.4, 2.0, ()),
+        tick_lateness_ms=None,
+        step_delay_ms=None,
+        hops=None,
+    )
     assert summary.log_lines(0.25)[1:] == [
         'proximity: closest approach 0.400 m (robots 1 and 3 at t = 2.000 s); no pair closer '
         'than 0.25 m'
     ]
-    assert len(real_time_summary(period_ms=None, proximity=None).log_lines(0.1)) == 1
+    bare = real_time_summary(
+        period_ms=None, proximity=None, tick_lateness_ms=None, step_delay_ms=None, hops=None
+    )
+    assert len(bare.log_lines(0.1)) == 1

@@ -11,3 +11,11 @@ uint64 step
 float64 v
 # Angular velocity omega_i [rad/s; body frame].
 float64 omega
+# Real time only (0 in lockstep, so that lockstep runs stay byte-identical): when the
+# controller published its tracking error of this step, and this command, on its host's
+# CLOCK_MONOTONIC [ns]. The simulator subtracts them from its own publication and reception
+# times to report the latency of each hop (odometry -> error -> command -> simulator); that is
+# only meaningful when the controller runs on the simulator's host (another host's monotonic
+# clock has another origin: the simulator then reports only its own round trip).
+int64 error_sent_ns
+int64 sent_ns

@@ -8,15 +8,24 @@ to ROS; the run itself is pure code:
 * :mod:`unicycle_sim.gate`: sim time starts at 0 once every node waited for is up and matched;
 * :mod:`unicycle_sim.stepper`: when a step is taken; lockstep (every robot's StepCommand for
   step k in, paced if ``real_time_factor`` > 0, ``step_timeout``) or real time (wall-clock
-  pace, ``deadline``, ``cmd_timeout``);
+  pace on an absolute schedule, ``deadline``, ``cmd_timeout``);
 * :mod:`unicycle_sim.simulation`: the fleet, displacements (scheduled, or requested on
-  /perturb, at the next step boundary), proximity, the watchdog and the end-of-run
-  :mod:`~unicycle_sim.summary` (JSON to ``summary``).
+  /perturb, at the next step boundary), proximity, the watchdog, the hop latencies
+  (:mod:`unicycle_sim.pacing`) and the end-of-run :mod:`~unicycle_sim.summary` (JSON to
+  ``summary``).
+
+The step path is lean (docs/benchmarks.md): odometry goes out as bytes written by
+:mod:`formation_ctrl.ros.wire` (no message objects), StepCommands are taken as bytes and
+unpacked, wall times are ``time.monotonic_ns()`` (the steady clock of the timers), and one
+timer, re-armed for the next due time or deadline, paces the run (no polling timer).
 """
 
 from __future__ import annotations
 
+import ctypes
 import signal
+import sys
+import time
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -26,6 +35,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.publisher import Publisher
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -33,7 +43,8 @@ from std_msgs.msg import String
 
 from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.ros import interfaces as ifc
-from formation_ctrl.ros.convert import fill_odometry, time_msg
+from formation_ctrl.ros import wire
+from formation_ctrl.ros.convert import stamp_ns, time_msg
 from formation_ctrl.ros.params import (
     DIGEST_HELP,
     SCENARIO_HINT,
@@ -90,6 +101,51 @@ def _in_a_directory(value: str) -> str | None:
 
 
 DAY = 86400.0
+#: The StepCommand fields the simulator reads, in message order.
+_COMMAND = wire.STEP_COMMAND.reader(
+    ('header.stamp.sec', 'header.stamp.nanosec', 'robot_id', 'step', 'v', 'omega',
+     'error_sent_ns', 'sent_ns')
+)  # fmt: skip
+_CLOCK = wire.CLOCK.writer({}, ('clock.sec', 'clock.nanosec'))
+#: Shortest delay [ns] the wake-up timer is armed with (a due time already past: at once).
+_SOON_NS = 1000
+
+
+def command_fields(data: bytes) -> tuple[int, int, int, float, float, int, int]:
+    """``(stamp_ns, robot_id, step, v, omega, error_sent_ns, sent_ns)`` of a serialized
+    StepCommand (rclpy deserializes what :mod:`formation_ctrl.ros.wire` cannot read)."""
+    try:
+        sec, nanosec, robot_id, step, v, omega, error_sent, sent = _COMMAND(data)
+    except wire.WireError:
+        m = deserialize_message(data, StepCommand)
+        return (
+            stamp_ns(m.header.stamp),
+            m.robot_id,
+            m.step,
+            m.v,
+            m.omega,
+            m.error_sent_ns,
+            m.sent_ns,
+        )
+    return sec * 1_000_000_000 + nanosec, robot_id, step, v, omega, error_sent, sent
+
+
+#: prctl(2) option that sets the calling thread's timer slack [ns] (Linux).
+_PR_SET_TIMERSLACK = 29
+
+
+def tighten_timer_slack() -> bool:
+    """Let this thread's timed waits end within 1 ns of their timeout instead of Linux's
+    default slack of 50 us (the wake-up timer paces real time); False where not possible."""
+    if not sys.platform.startswith('linux'):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return bool(libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
+
+
 # fmt: off
 PARAMETERS = (
     Param('scenario', '', 'scenario YAML file', check=required(SCENARIO_HINT)),
@@ -147,21 +203,21 @@ class UnicycleSimNode(StackNode):
             )
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reason = ''
+        #: True from t = 0 until the run finishes (the callbacks' cheap check).
+        self.live = False
         self.clock_pub = self.create_publisher(ClockMsg, ifc.CLOCK.name, profile(ifc.CLOCK))
         self.event_pub = self.create_publisher(
             PerturbationEvent, ifc.PERTURBATIONS.name, profile(ifc.PERTURBATIONS)
         )
         self.odom_pubs: dict[int, Publisher] = {}
-        self.odom_msgs: dict[int, Odometry] = {}
+        self.odom_writers: list[wire.OdometryWriter] = []
         self.cmd_subs: dict[int, Subscription] = {}
         for i in self.ids:
             ns = ifc.robot_namespace(i)
             self.odom_pubs[i] = self.create_publisher(
                 Odometry, f'{ns}/{ifc.ODOM.name}', profile(ifc.ODOM)
             )
-            self.odom_msgs[i] = msg = Odometry()
-            msg.header.frame_id = 'world'
-            msg.child_frame_id = f'{ns}/base_link'
+            self.odom_writers.append(wire.OdometryWriter('world', ifc.base_link_frame(i)))
             if p.twist_commands and not p.lockstep:
                 self.cmd_subs[i] = self.create_subscription(
                     Twist,
@@ -175,7 +231,11 @@ class UnicycleSimNode(StackNode):
                     f'{ns}/{ifc.STEP_CMD.name}',
                     self.step_command_callback,
                     profile(ifc.STEP_CMD),
+                    raw=True,
                 )
+        self.odom_out = [
+            (self.odom_pubs[i], w) for i, w in zip(self.ids, self.odom_writers, strict=True)
+        ]
         self.create_service(Perturb, ifc.PERTURB.name, self.perturb_callback)
         self.gate_since = self._now()
         self.gate_timer = self.create_timer(0.02, self.gate_callback, clock=self.steady)
@@ -183,8 +243,12 @@ class UnicycleSimNode(StackNode):
         self._set_progress_timer()
         on_change(self, PARAMETERS, lambda: self.params, self._apply_params)
         self.create_timer(0.25, self.watchdog_callback, clock=self.steady)
-        if p.lockstep and tm.real_time_factor > 0:
-            self.create_timer(5e-4, self.pace_callback, clock=self.steady)
+        # Real time and paced lockstep: one timer, armed for the next due time or deadline.
+        self.wake_timer = self.create_timer(1.0, self.wake_callback, clock=self.steady)
+        self.wake_timer.cancel()
+        self.armed: int | None = None
+        if not p.lockstep or tm.real_time_factor > 0:
+            tighten_timer_slack()
         self._publish_clock(0)
         self.get_logger().info(
             f'scenario {sc.name!r}: {len(self.ids)} robots, '
@@ -193,11 +257,12 @@ class UnicycleSimNode(StackNode):
         )
 
     def _now(self) -> int:
-        return self.steady.now().nanoseconds
+        """Steady wall time [ns] (CLOCK_MONOTONIC, the clock of ``self.steady``)."""
+        return time.monotonic_ns()
 
     @property
     def running(self) -> bool:
-        return self.sim.started and not self.done.done()
+        return self.live and not self.done.done()
 
     def _apply_params(self, params: SimParams) -> None:
         self.params = params
@@ -250,58 +315,82 @@ class UnicycleSimNode(StackNode):
         if decision.action is gate.Gate.START:
             self.gate_timer.cancel()
             boundary = self.sim.start(self._now())
+            self.live = True
             self.get_logger().info('every participant is up: the run starts (t = 0)')
             self._publish(boundary)
         elif decision.action is gate.Gate.GIVE_UP:
             self._fail(EXIT_PARTICIPANT_MISSING, decision.message)
 
     # -- commands and steps ----------------------------------------------------------------
-    def step_command_callback(self, msg: StepCommand) -> None:
+    def step_command_callback(self, data: bytes) -> None:
+        now = self._now()
         if not self.running:
             return
+        stamp, robot_id, step, v, omega, error_sent, sent = command_fields(data)
+        self.sim.hops.command(robot_id, stamp, error_sent, sent, now)
         if not self.params.lockstep:
-            self._real_time_command(msg.robot_id, msg.v, msg.omega, msg.step)
+            self._real_time_command(robot_id, v, omega, step, now)
             return
-        offer = self.sim.barrier.offer(msg.robot_id, msg.step, msg.v, msg.omega, self._now())
+        offer = self.sim.barrier.offer(robot_id, step, v, omega, now)
         if offer.problem:
             self._fail(EXIT_BAD_INPUT, offer.problem)
         self._advance(offer.step)
+        if self.sim.barrier.pace_due is not None:  # paced: complete, but not due yet
+            self._arm(self.sim.barrier.pace_due)
 
     def cmd_vel_callback(self, msg: Twist, robot_id: int) -> None:
         if self.running:
-            self._real_time_command(robot_id, msg.linear.x, msg.angular.z, None)
+            self._real_time_command(robot_id, msg.linear.x, msg.angular.z, None, self._now())
 
-    def _real_time_command(self, robot_id: int, v: float, omega: float, step: int | None) -> None:
-        out = self.sim.stepper.command(robot_id, v, omega, step, self._now())
+    def _real_time_command(
+        self, robot_id: int, v: float, omega: float, step: int | None, now: int
+    ) -> None:
+        out = self.sim.stepper.command(robot_id, v, omega, step, now)
         if out.report:
             self.get_logger().error(
                 f'robot {robot_id}: ignoring non-finite command v={v!r}, omega={omega!r} '
                 '(logged once)'
             )
-        if out.start:  # every robot has its first command: the wall clock takes over
-            tm = self.sim.timing
-            period = tm.step_ns * 1e-9 / tm.real_time_factor
-            self.create_timer(period, self.tick_callback, clock=self.steady)
-            if tm.deadline_ns > 0:
-                period = max(tm.deadline_ns * 1e-9 / 4, 2e-4)
-                self.create_timer(period, self.deadline_callback, clock=self.steady)
         self._advance(out.step)
         if out.resumed:
             self.get_logger().info(f'robot {robot_id}: commands again, moving')
-
-    def pace_callback(self) -> None:
-        """Paced lockstep: take the complete step once its wall time is due."""
         if self.running:
+            self._arm(self.sim.stepper.next_wake())
+
+    def wake_callback(self) -> None:
+        """The armed time has come: a paced lockstep step, a real-time due step or deadline."""
+        self.armed = None
+        if not self.running:
+            return
+        if self.params.lockstep:
             self._advance(self.sim.barrier.pace(self._now()))
-
-    def tick_callback(self) -> None:
-        """A real-time step is due: take it if every command is in, else by the deadline."""
+            self._arm(self.sim.barrier.pace_due)
+            return
+        stepper = self.sim.stepper
+        now = self._now()
+        # Every step due by now, in order: a late run catches up instead of drifting.
+        while self.running:
+            at = stepper.next_wake()
+            if at is None or at > now:
+                break
+            step = stepper.wake(now)
+            if step is None:
+                break
+            self._advance(step)
+            now = self._now()
         if self.running:
-            self._advance(self.sim.stepper.tick(self._now()))
+            self._arm(stepper.next_wake())
 
-    def deadline_callback(self) -> None:
-        if self.running:
-            self._advance(self.sim.stepper.deadline(self._now()))
+    def _arm(self, at: int | None) -> None:
+        """Have :meth:`wake_callback` run at steady time ``at`` [ns] (None: not at all)."""
+        if at == self.armed:
+            return
+        self.armed = at
+        if at is None:
+            self.wake_timer.cancel()
+            return
+        self.wake_timer.timer_period_ns = max(at - self._now(), _SOON_NS)
+        self.wake_timer.reset()
 
     def _advance(self, step: Step | None) -> None:
         if step is None or not self.running:
@@ -338,16 +427,15 @@ class UnicycleSimNode(StackNode):
             )
         if b.clock:
             self._publish_clock(b.t_ns)
-        for col, i in enumerate(self.ids):
-            msg = fill_odometry(
-                self.odom_msgs[i], b.t_ns, b.poses[:, col], b.commands[0, col], b.commands[1, col]
-            )
-            self.odom_pubs[i].publish(msg)
+        (xs, ys, thetas), (vs, omegas) = b.poses.tolist(), b.commands.tolist()
+        t_ns, k, log = b.t_ns, b.k, self.sim.hops
+        for col, (pub, writer) in enumerate(self.odom_out):
+            data = writer.encode(t_ns, xs[col], ys[col], thetas[col], vs[col], omegas[col])
+            log.published(col, k, time.monotonic_ns())
+            pub.publish(data)
 
     def _publish_clock(self, t_ns: int) -> None:
-        msg = ClockMsg()
-        msg.clock = time_msg(t_ns)
-        self.clock_pub.publish(msg)
+        self.clock_pub.publish(_CLOCK(*divmod(t_ns, 1_000_000_000)))
 
     # -- service ---------------------------------------------------------------------------
     def perturb_callback(
@@ -381,6 +469,7 @@ class UnicycleSimNode(StackNode):
 
     def finish(self, code: int = EXIT_OK) -> None:
         self.sim.end(self._now())
+        self.live = False
         super().finish(code)
 
     def _fail(self, code: int, message: str) -> None:

@@ -20,6 +20,7 @@ from formation_ctrl.core.scenario import Scenario
 from unicycle_sim.collisions import Contact, ProximityMonitor
 from unicycle_sim.errors import PerturbationError
 from unicycle_sim.fleet import Fleet, check_perturbation
+from unicycle_sim.pacing import HopLog, PeriodStats
 from unicycle_sim.perturbations import Displacement, PerturbationQueue
 from unicycle_sim.stepper import LockstepBarrier, RealTimeStepper, Step, StepTiming
 from unicycle_sim.summary import ProximitySummary, RunSummary
@@ -79,7 +80,10 @@ class Simulation:
             period_ns=timing.period_ns,
             deadline_ns=timing.deadline_ns,
             cmd_timeout_ns=timing.cmd_timeout_ns,
+            real_time_factor=timing.real_time_factor if not timing.lockstep else 1.0,
         )
+        #: When each odometry went out and the hops of each command that came back.
+        self.hops = HopLog(self.ids, timing.step_ns)
         self.k = 0
         self.started_at: int | None = None
         self.ended_at: int | None = None
@@ -200,6 +204,9 @@ class Simulation:
             period_ms=self.stepper.period_stats() if real_time else None,
             stopped_robots=tuple(self.stepper.ever_stopped) if real_time else (),
             proximity=ProximitySummary.of(self.proximity),
+            tick_lateness_ms=PeriodStats.of_ns(self.stepper.lateness) if real_time else None,
+            step_delay_ms=PeriodStats.of_ns(self.stepper.lags) if real_time else None,
+            hops=self.hops.stats(),
         )
 
     def _boundary(self) -> Boundary:

@@ -7,10 +7,13 @@ back (``fleet.step(step.commands, step_ns * 1e-9)``):
 
 * :class:`LockstepBarrier`: step k+1 is taken once every robot's command for step k is in
   (and, with ``real_time_factor`` r > 0, not before wall time ``start + t_{k+1} / r``);
-* :class:`RealTimeStepper`: steps are due at the wall-clock pace (the node's tick timer); a
-  due step waits at most ``deadline_ns`` for commands still missing, then goes on holding
-  the previous ones (a deadline miss); a robot silent for longer than ``cmd_timeout_ns`` is
-  stopped until it commands again.
+* :class:`RealTimeStepper`: steps are due at the wall-clock pace, on an absolute
+  :class:`~unicycle_sim.pacing.Schedule` that starts once every robot has sent a first
+  command; a due step waits at most ``deadline_ns`` for commands still missing, then goes on
+  holding the previous ones (a deadline miss); a robot silent for longer than
+  ``cmd_timeout_ns`` is stopped until it commands again. The node arms one timer for
+  :meth:`RealTimeStepper.next_wake` and calls :meth:`RealTimeStepper.wake` when it fires (no
+  polling).
 
 Commands are ``(2, N)`` ``(v, omega)`` [m/s, rad/s], columns in the order of ``robot_ids``.
 """
@@ -26,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_ctrl.core.errors import ParameterError
+from unicycle_sim.pacing import PeriodStats, Schedule
 
 __all__ = [
     'CommandOutcome',
@@ -250,29 +254,6 @@ class CommandOutcome:
     report: bool = False
 
 
-@dataclass(frozen=True)
-class PeriodStats:
-    """Gaps between consecutive due steps (tick callbacks) [ms of wall time]."""
-
-    mean: float
-    p50: float
-    p99: float
-    max: float
-
-    @classmethod
-    def of_ticks(cls, ticks: Sequence[int]) -> PeriodStats | None:
-        """Statistics of the gaps between wall times ``ticks`` [ns]; None for fewer than two."""
-        if len(ticks) < 2:
-            return None
-        gaps = np.diff(np.array(ticks)) * 1e-6
-        return cls(
-            float(gaps.mean()),
-            float(np.percentile(gaps, 50)),
-            float(np.percentile(gaps, 99)),
-            float(gaps.max()),
-        )
-
-
 class RealTimeStepper:
     """Held and fresh commands, deadlines, cmd_timeout stops and deadline misses.
 
@@ -280,9 +261,17 @@ class RealTimeStepper:
     control step due then, ``(k * step_ns) // period_ns``, or a later one; a Twist (``step``
     None) is fresh on arrival. Every command newer than the held one is held (zero-order
     hold); an older one is ignored. At a tick (step due) robots still owing a fresh command
-    get up to ``deadline_ns``; when the step is taken, each robot that commanded at some time
-    and is not stopped either times out (no command for more than ``cmd_timeout_ns``: held
-    (0, 0), stopped until it commands again) or, if its command is not fresh, counts a miss.
+    get up to ``deadline_ns`` from the tick; when the step is taken, each robot that commanded
+    at some time and is not stopped either times out (no command for more than
+    ``cmd_timeout_ns``: held (0, 0), stopped until it commands again) or, if its command is
+    not fresh, counts a miss.
+
+    Pacing: once every robot has commanded (``ticking``), step k is due at
+    ``schedule.due(k)``, ``step_ns / real_time_factor`` of wall time apart from the first
+    one's; :meth:`wake` ticks a due step (recording how late it woke in ``lateness``) or takes
+    a waiting one at its deadline, :meth:`next_wake` says when to call it next. A step that
+    is late (a stall, a slow loop) is due at once, so the steps catch up instead of drifting;
+    ``lags`` records for every step taken how long after its due time it was taken.
     """
 
     def __init__(
@@ -293,10 +282,12 @@ class RealTimeStepper:
         period_ns: int,
         deadline_ns: int,
         cmd_timeout_ns: int,
+        real_time_factor: float = 1.0,
     ) -> None:
         self.ids = tuple(robot_ids)
         self._column = {rid: col for col, rid in enumerate(self.ids)}
         self.step_ns = int(step_ns)
+        self.real_time_factor = float(real_time_factor)
         self.period_ns = int(period_ns)
         self.deadline_ns = int(deadline_ns)
         self.cmd_timeout_ns = int(cmd_timeout_ns)
@@ -313,8 +304,13 @@ class RealTimeStepper:
         self.deadline_at: int | None = None
         #: Wall times [ns] of every tick (a step became due).
         self.ticks: list[int] = []
-        #: True once every robot had its first command (the node's tick timer runs).
+        #: True once every robot had its first command (steps are due on ``schedule``).
         self.ticking = False
+        self.schedule: Schedule | None = None
+        #: How late [wall ns] each due step was ticked (wake-up latency and work before it).
+        self.lateness: list[int] = []
+        #: How long after its due time [wall ns] each step was taken (lateness + waiting).
+        self.lags: list[int] = []
         self._reported: set[int] = set()
 
     @property
@@ -353,6 +349,7 @@ class RealTimeStepper:
         taken = None
         if not self.ticking and all_in:
             self.ticking = start = True
+            self.schedule = Schedule(int(now), self.k, self.step_ns, self.real_time_factor)
         elif self.deadline_at is not None and all_in:
             taken = self._step(now)
         resumed = robot_id in self.stopped
@@ -374,6 +371,28 @@ class RealTimeStepper:
             return self._step(now)
         return None
 
+    def next_wake(self) -> int | None:
+        """When [wall ns] to call :meth:`wake` next: the waiting step's deadline, else the due
+        time of the next step; None before the schedule starts."""
+        if self.deadline_at is not None:
+            return self.deadline_at
+        if self.schedule is None:
+            return None
+        return self.schedule.due(self.k + 1)
+
+    def wake(self, now: int) -> Step | None:
+        """The node's timer fired at ``now``: the step to take now, if any (a due step whose
+        commands are all in, or a waiting one whose deadline has passed)."""
+        if self.deadline_at is not None:
+            return self.deadline(now)
+        if self.schedule is None:
+            return None
+        due = self.schedule.due(self.k + 1)
+        if now < due:
+            return None
+        self.lateness.append(int(now) - due)
+        return self.tick(now)
+
     def period_stats(self) -> PeriodStats | None:
         return PeriodStats.of_ticks(self.ticks)
 
@@ -393,4 +412,6 @@ class RealTimeStepper:
                 self.misses += 1
         self.fresh = set()
         self.k += 1
+        if self.schedule is not None:
+            self.lags.append(int(now) - self.schedule.due(self.k))
         return Step(self.k, self.held.copy(), tuple(stopped))

@@ -2,8 +2,13 @@
 
 Written at the end of every run, complete, failed or interrupted, to the path of the node's
 ``summary`` parameter; launchers and benchmarks read it instead of parsing log lines. The
-keys (format 1) are the fields of :class:`RunSummary`, with ``format`` first; ``period_ms``
-is null in lockstep (no tick timer) and ``proximity`` null when no pair was ever measured.
+keys (format 2) are the fields of :class:`RunSummary`, with ``format`` first; ``period_ms``,
+``tick_lateness_ms`` and ``step_delay_ms`` are null in lockstep (no schedule), ``proximity``
+null when no pair was ever measured. Every duration is ``{"mean", "p50", "p99", "max"}`` [ms
+of wall time] (:class:`~unicycle_sim.pacing.PeriodStats`) or null when nothing was measured.
+
+Format 2 added ``deadline_miss_rate``, ``tick_lateness_ms``, ``step_delay_ms`` and
+``hop_latency_ms`` to format 1's keys, which keep their meaning.
 """
 
 from __future__ import annotations
@@ -17,12 +22,12 @@ from pathlib import Path
 from typing import Any
 
 from unicycle_sim.collisions import ProximityMonitor
-from unicycle_sim.stepper import PeriodStats
+from unicycle_sim.pacing import HopStats, PeriodStats
 
 __all__ = ['FORMAT', 'ProximitySummary', 'RunSummary', 'write_summary']
 
 #: Version of the summary's layout; a change of keys or meanings increments it.
-FORMAT = 1
+FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -68,8 +73,13 @@ class RunSummary:
     failure message, or the signal that interrupted it); ``steps`` taken, reaching
     ``sim_time`` [s] in ``wall_time`` [s] since t = 0 (0 if the run never started);
     ``real_time_factor`` the achieved sim s per wall s; ``robot_steps`` = steps x robots, of
-    which ``deadline_misses`` held a command one step longer (real time); ``stopped_robots``
-    the robots stopped by cmd_timeout at some time.
+    which ``deadline_misses`` held a command one step longer (real time; their share is
+    ``deadline_miss_rate``); ``stopped_robots`` the robots stopped by cmd_timeout at some
+    time. Real time: ``period_ms`` the gaps between due steps (ticks), ``tick_lateness_ms``
+    how late after its due time each step was ticked, ``step_delay_ms`` how long after it
+    each step was taken (with any wait for late commands). ``hops`` the latency of each hop
+    of a step (:class:`~unicycle_sim.pacing.HopStats`; the split into hops in real time
+    only, when the controllers share the simulator's clock).
     """
 
     scenario: str
@@ -87,6 +97,10 @@ class RunSummary:
     period_ms: PeriodStats | None
     stopped_robots: tuple[int, ...]
     proximity: ProximitySummary | None
+    deadline_miss_rate: float = 0.0
+    tick_lateness_ms: PeriodStats | None = None
+    step_delay_ms: PeriodStats | None = None
+    hops: HopStats | None = None
 
     @classmethod
     def of(
@@ -104,6 +118,9 @@ class RunSummary:
         period_ms: PeriodStats | None = None,
         stopped_robots: Sequence[int] = (),
         proximity: ProximitySummary | None = None,
+        tick_lateness_ms: PeriodStats | None = None,
+        step_delay_ms: PeriodStats | None = None,
+        hops: HopStats | None = None,
     ) -> RunSummary:
         """A summary with the derived rates (steps/s and sim s per wall s, as the log reports
         them: over ``max(wall_time, 1 ns)``)."""
@@ -124,10 +141,16 @@ class RunSummary:
             period_ms=period_ms,
             stopped_robots=tuple(sorted(int(i) for i in stopped_robots)),
             proximity=proximity,
+            deadline_miss_rate=deadline_misses / max(int(steps) * len(robots), 1),
+            tick_lateness_ms=tick_lateness_ms,
+            step_delay_ms=step_delay_ms,
+            hops=hops,
         )
 
     def to_dict(self) -> dict[str, Any]:
-        period = self.period_ms
+        def spread(stats: PeriodStats | None) -> dict[str, float] | None:
+            return None if stats is None else stats.to_dict()
+
         return {
             'format': FORMAT,
             'scenario': self.scenario,
@@ -142,11 +165,13 @@ class RunSummary:
             'real_time_factor': self.real_time_factor,
             'deadline_misses': self.deadline_misses,
             'robot_steps': self.robot_steps,
-            'period_ms': None
-            if period is None
-            else {'mean': period.mean, 'p50': period.p50, 'p99': period.p99, 'max': period.max},
+            'period_ms': spread(self.period_ms),
             'stopped_robots': list(self.stopped_robots),
             'proximity': None if self.proximity is None else self.proximity.to_dict(),
+            'deadline_miss_rate': self.deadline_miss_rate,
+            'tick_lateness_ms': spread(self.tick_lateness_ms),
+            'step_delay_ms': spread(self.step_delay_ms),
+            'hop_latency_ms': None if self.hops is None else self.hops.to_dict(),
         }
 
     def log_lines(self, contact_distance: float) -> list[str]:
@@ -168,10 +193,34 @@ class RunSummary:
         period = self.period_ms
         if period is not None:
             lines.append(
-                f'real-time steps: period mean {period.mean:.3f} ms, p99 {period.p99:.3f} ms, '
-                f'max {period.max:.3f} ms; deadline misses {self.deadline_misses} of '
-                f'{self.robot_steps} robot steps (a command that had not arrived by the next '
-                'step was held one step longer)'
+                f'real-time steps: period p50 {period.p50:.3f} ms, p99 {period.p99:.3f} ms, '
+                f'max {period.max:.3f} ms (mean {period.mean:.3f}); deadline misses '
+                f'{self.deadline_misses} of {self.robot_steps} robot steps '
+                f'({100 * self.deadline_miss_rate:.2f} %: a command that had not arrived by '
+                'the deadline was held one step longer)'
+            )
+        late, delay = self.tick_lateness_ms, self.step_delay_ms
+        if late is not None and delay is not None:
+            lines.append(
+                f'schedule: steps ticked p50 {late.p50:.3f} ms, p99 {late.p99:.3f} ms, max '
+                f'{late.max:.3f} ms after their due time, taken p50 {delay.p50:.3f} ms, p99 '
+                f'{delay.p99:.3f} ms, max {delay.max:.3f} ms after it'
+            )
+        hops = self.hops
+        if hops is not None and hops.round_trip is not None:
+            parts = [
+                f'{label} {stats.p50:.3f}/{stats.p99:.3f}'
+                for label, stats in (
+                    ('odometry -> error', hops.odom_to_error),
+                    ('error -> command', hops.error_to_command),
+                    ('command -> simulator', hops.command_to_sim),
+                    ('round trip', hops.round_trip),
+                )
+                if stats is not None
+            ]
+            lines.append(
+                f'hop latency p50/p99 [ms]: {", ".join(parts)} ({hops.commands} commands, '
+                f"{hops.split} with the controllers' stamps)"
             )
         return lines
 

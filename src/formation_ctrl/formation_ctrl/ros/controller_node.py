@@ -6,23 +6,33 @@ offset). It subscribes to its own ``odom``, the stack's ``virtual_center`` and t
 ``tracking_error`` of each neighbour j (``<stack>/robot{j}/tracking_error``). Per odometry
 message (step k) it publishes its ``tracking_error`` of step k; once the neighbour errors for
 step k are settled it publishes its command (``step_cmd``, which the simulator uses, and in real
-time also Twist on ``cmd_vel`` for anything that listens to velocity commands) and a
-``status``. The maths is :mod:`formation_ctrl.core.controller_core`, the choice of neighbour
-errors (lockstep waits; real time uses the newest at once, or waits with
+time also Twist on ``cmd_vel`` for drivers that listen to velocity commands, while one is
+matched: checked every :data:`TWIST_CHECK_STEPS` commands) and a ``status`` (every
+``status_period``). The maths is :mod:`formation_ctrl.core.controller_core`, the choice of
+neighbour errors (lockstep waits; real time uses the newest at once, or waits with
 ``wait_for_neighbours``; ``stale_after``; injected link impairment) is
 :mod:`formation_ctrl.core.neighbours`; this file only converts and logs.
+
+The step path is lean (docs/benchmarks.md): odometry, references and neighbour errors are
+taken as bytes and unpacked by :mod:`formation_ctrl.ros.wire` (no message objects), and the
+error and the command go out as bytes written by it. In real time the command carries the
+controller's steady-clock stamps (``error_sent_ns``, ``sent_ns``: CLOCK_MONOTONIC) from which
+the simulator reports the latency of each hop; in lockstep they are 0, so runs stay
+byte-identical.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
 
 from formation_ctrl.core.controller_core import (
     Command,
@@ -31,6 +41,7 @@ from formation_ctrl.core.controller_core import (
     Limits,
     LinkImpairment,
     RobotController,
+    yaw_from_quaternion,
 )
 from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.neighbours import (
@@ -46,15 +57,8 @@ from formation_ctrl.core.trajectory import Reference
 from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
 
 from . import interfaces as ifc
-from .convert import (
-    controller_status_msg,
-    odometry_pose,
-    reference_from_msg,
-    stamp_ns,
-    step_command_msg,
-    tracking_error_msg,
-    twist_msg,
-)
+from . import wire
+from .convert import controller_status_msg, odometry_pose, reference_from_msg, stamp_ns
 from .params import DIGEST_HELP, SCENARIO_HINT, Param, load_parameters, on_change, required
 from .qos import LATEST_QOS, profile
 from .runner import StackNode, main_for
@@ -137,6 +141,51 @@ PARAMETERS = (
 )
 
 
+#: Re-check whether anyone subscribes to cmd_vel every this many commands (0.1 s at 200 Hz).
+TWIST_CHECK_STEPS = 20
+_NS = 1_000_000_000
+_STAMP = ('header.stamp.sec', 'header.stamp.nanosec')
+_ODOMETRY = wire.ODOMETRY.reader(
+    (*_STAMP, 'pose.pose.position.x', 'pose.pose.position.y', 'pose.pose.orientation.z',
+     'pose.pose.orientation.w')
+)  # fmt: skip
+_ERROR = wire.TRACKING_ERROR.reader((*_STAMP, 'robot_id', 'step', 'ex', 'ey'))
+_REFERENCE = wire.VIRTUAL_CENTER.reader(
+    ('step', 'x', 'y', 'theta', 'dx', 'dy', 'dtheta', 'ddx', 'ddy', 'ddtheta')
+)
+
+
+def odometry_of(data: bytes) -> tuple[int, float, float, float]:
+    """``(t_ns, x [m], y [m], yaw [rad, in (-pi, pi]])`` of a serialized planar Odometry."""
+    try:
+        sec, nanosec, x, y, qz, qw = _ODOMETRY(data)
+    except wire.WireError:
+        return odometry_pose(deserialize_message(data, Odometry))
+    return sec * _NS + nanosec, x, y, yaw_from_quaternion(qz, qw)
+
+
+def tracking_error_of(data: bytes) -> tuple[int, int, int, float, float]:
+    """``(robot_id, step, t_ns, ex, ey [m])`` of a serialized TrackingError."""
+    try:
+        sec, nanosec, robot_id, step, ex, ey = _ERROR(data)
+    except wire.WireError:
+        m = deserialize_message(data, TrackingError)
+        return m.robot_id, m.step, stamp_ns(m.header.stamp), m.ex, m.ey
+    return robot_id, step, sec * _NS + nanosec, ex, ey
+
+
+def reference_of(data: bytes) -> tuple[int, Reference]:
+    """``(step, Reference)`` of a serialized VirtualCenter."""
+    try:
+        step, x, y, theta, dx, dy, dtheta, ddx, ddy, ddtheta = _REFERENCE(data)
+    except wire.WireError:
+        m = deserialize_message(data, VirtualCenter)
+        return m.step, reference_from_msg(m)
+    return step, Reference(
+        np.array((x, y)), np.array((dx, dy)), np.array((ddx, ddy)), theta, dtheta, ddtheta
+    )
+
+
 def _limits(params: ControllerParams) -> Limits:
     return Limits(
         params.v_max if params.v_max > 0 else math.inf,
@@ -184,6 +233,20 @@ class ControllerNode(StackNode):
         self.pending_ns = 0
         self.steps_computed = 0
         self.steps_saturated = 0
+        #: Real time: steady-clock stamps in the commands (lockstep: 0, deterministic bytes).
+        self.stamped = not p.lockstep
+        self.error_sent_ns = 0
+        self.twist_wanted = False
+        i = p.robot_id
+        self.write_error = wire.TRACKING_ERROR.writer(
+            {'header.frame_id': ifc.WORLD_FRAME},
+            (*_STAMP, 'robot_id', 'step', 'ex', 'ey', 'theta_e'),
+        )
+        self.write_command = wire.STEP_COMMAND.writer(
+            {'header.frame_id': ifc.base_link_frame(i)},
+            (*_STAMP, 'robot_id', 'step', 'v', 'omega', 'error_sent_ns', 'sent_ns'),
+        )
+        self.write_twist = wire.TWIST.writer({}, ('linear.x', 'angular.z'))
 
         self.error_pub = self.create_publisher(
             TrackingError, ifc.TRACKING_ERROR.name, profile(ifc.TRACKING_ERROR)
@@ -201,12 +264,13 @@ class ControllerNode(StackNode):
         )
         # Real time: only the newest odometry (a backlog would feed the loop stale states).
         odom_qos = profile(ifc.ODOM) if p.lockstep else LATEST_QOS
-        self.create_subscription(Odometry, ifc.ODOM.name, self.odom_callback, odom_qos)
+        self.create_subscription(Odometry, ifc.ODOM.name, self.odom_callback, odom_qos, raw=True)
         self.create_subscription(
             VirtualCenter,
             ifc.stack_topic(ifc.VIRTUAL_CENTER, stack_ns),
             self.reference_callback,
             profile(ifc.VIRTUAL_CENTER),
+            raw=True,
         )
         for j in self.config.neighbours:
             self.create_subscription(
@@ -214,6 +278,7 @@ class ControllerNode(StackNode):
                 ifc.robot_topic(ifc.TRACKING_ERROR, j, stack_ns),
                 self.neighbour_callback,
                 profile(ifc.TRACKING_ERROR),
+                raw=True,
             )
         on_change(self, PARAMETERS, lambda: self.params, self._parameters_changed)
         self.get_logger().info(
@@ -241,23 +306,24 @@ class ControllerNode(StackNode):
         self.params = params
 
     # -- inputs ----------------------------------------------------------------------------
-    def reference_callback(self, msg: VirtualCenter) -> None:
-        self.refs[msg.step] = reference_from_msg(msg)
-        if len(self.refs) > BUFFER_STEPS:
-            del self.refs[min(self.refs)]
+    def reference_callback(self, data: bytes) -> None:
+        step, ref = reference_of(data)
+        refs = self.refs
+        refs[step] = ref
+        if len(refs) > BUFFER_STEPS:
+            del refs[min(refs)]
         if self.waiting_odom:
             waiting, self.waiting_odom = self.waiting_odom, []
             for state in waiting:
                 self._handle_state(*state)
 
-    def odom_callback(self, msg: Odometry) -> None:
-        t_ns, x, y, yaw = odometry_pose(msg)
+    def odom_callback(self, data: bytes) -> None:
+        t_ns, x, y, yaw = odometry_of(data)
         self._handle_state(step_of(t_ns, self.period_ns), t_ns, x, y, yaw)
 
-    def neighbour_callback(self, msg: TrackingError) -> None:
-        j = msg.robot_id
-        e = np.array((msg.ex, msg.ey))
-        arrival = self.neighbours.receive(j, msg.step, stamp_ns(msg.header.stamp) * 1e-9, e)
+    def neighbour_callback(self, data: bytes) -> None:
+        j, step, t_ns, ex, ey = tracking_error_of(data)
+        arrival = self.neighbours.receive(j, step, t_ns * 1e-9, np.array((ex, ey)))
         if arrival is Arrival.IGNORED:
             return
         if arrival is Arrival.BACK:
@@ -279,9 +345,13 @@ class ControllerNode(StackNode):
         sample = self.core.observe(
             step, t_ns * 1e-9, x, y, yaw, ref, (step * self.period_ns) * 1e-9
         )
-        self.error_pub.publish(
-            tracking_error_msg(self.config.robot_id, step, t_ns, sample.e, sample.theta_e)
+        ex, ey = sample.e.tolist()
+        sec, nanosec = divmod(t_ns, _NS)
+        data = self.write_error(
+            sec, nanosec, self.config.robot_id, step, ex, ey, float(sample.theta_e)
         )
+        self.error_sent_ns = time.monotonic_ns() if self.stamped else 0
+        self.error_pub.publish(data)
         self.pending = sample
         self.pending_ns = t_ns
         self._try_command(Trigger.OWN_SAMPLE)
@@ -314,9 +384,17 @@ class ControllerNode(StackNode):
 
     def _publish_command(self, sample: ErrorSample, command: Command) -> None:
         i = self.config.robot_id
-        self.step_cmd_pub.publish(step_command_msg(i, sample.step, self.pending_ns, command))
-        if self.twist_pub is not None:
-            self.twist_pub.publish(twist_msg(command))
+        v, omega = float(command.v), float(command.omega)
+        sec, nanosec = divmod(self.pending_ns, _NS)
+        sent = time.monotonic_ns() if self.stamped else 0
+        data = self.write_command(sec, nanosec, i, sample.step, v, omega, self.error_sent_ns, sent)
+        self.step_cmd_pub.publish(data)
+        twist = self.twist_pub
+        if twist is not None:
+            if self.steps_computed % TWIST_CHECK_STEPS == 1:
+                self.twist_wanted = twist.get_subscription_count() > 0
+            if self.twist_wanted:
+                twist.publish(self.write_twist(v, omega))
         if self.status_every and sample.step % self.status_every == 0:
             self.status_pub.publish(controller_status_msg(i, sample, command, self.pending_ns))
 
