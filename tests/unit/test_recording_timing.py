@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from formation_ctrl.recording.timing import LogTimes, Pacing, drained
+from formation_ctrl.recording.timing import ClockSchedule, LogTimes, Pacing, drained
 
 from .bag_helpers import clock, tracking_error, twist
 
@@ -79,3 +79,48 @@ def test_a_rate_change_goes_on_from_the_replay_time_reached():
     paced = fast.at_rate(1.0, wall=7.0, last_log=4_000_000_000)
     assert (paced.wall0, paced.log0) == (7.0, 4_000_000_000)
     assert paced.due(4_500_000_000) == pytest.approx(7.5, abs=1e-12)
+
+
+def test_the_clock_goes_to_each_later_message_time_once_and_never_backwards():
+    ticks = ClockSchedule(period=0.01, wall0=5.0)
+    assert [ticks.before(t) for t in (100, 100, 250, 200, 250, 300)] == [
+        100,
+        None,
+        250,
+        None,
+        None,
+        300,
+    ]
+    assert ticks.last == 300
+
+
+def test_while_waiting_the_clock_ticks_once_a_period_from_the_replay_time_reached():
+    ticks = ClockSchedule(period=0.5, wall0=10.0)
+    assert ticks.waiting(9.9, 1_000) is None  # before the first tick is due
+    assert ticks.waiting(10.0, 1_000) == 1_000
+    assert ticks.waiting(10.4, 2_000) is None  # within the period
+    assert ticks.waiting(10.5, 2_000) == 2_000
+    assert ticks.next_wall == 11.0
+    assert ticks.before(1_500) is None  # a message behind the clock does not set it back
+    assert ticks.waiting(11.0, 2_000) is None  # nothing new reached: not published again
+    assert ticks.before(2_001) == 2_001
+
+
+@pytest.mark.parametrize('period', [0.0, -1.0, math.nan])
+def test_a_clock_schedule_needs_a_positive_period(period):
+    with pytest.raises(ValueError, match='clock period'):
+        ClockSchedule(period, 0.0)
+
+
+def test_a_replay_as_fast_as_possible_is_due_at_once_and_stays_where_it_started():
+    pacing = Pacing(rate=0.0, wall0=3.0, log0=7)
+    assert all(pacing.due(t) == -math.inf for t in (0, 7, 10**18))
+    assert pacing.position(1e9) == 7
+    assert pacing.at_rate(0.0, wall=9.0, last_log=42) == Pacing(0.0, 9.0, 42)
+
+
+def test_slowing_down_never_sends_the_replay_back_before_what_was_published():
+    pacing = Pacing(rate=1.0, wall0=0.0, log0=0)
+    slower = pacing.at_rate(0.5, wall=0.25, last_log=400_000_000)  # published ahead: 0.4 s
+    assert slower.log0 == 400_000_000 and slower.due(400_000_000) == 0.25
+    assert slower.due(600_000_000) == pytest.approx(0.65, abs=1e-12)

@@ -138,6 +138,17 @@ def test_the_recorder_refuses_to_overwrite_a_bag(stack, probe, recorder, tmp_pat
         (['record.sh', '--ros-args', '-p', 'name:=x'], 'nothing to record'),
         (['replay.sh'], 'parameter bag'),
         (['replay.sh', 'BAG', '--rate', '-1'], 'rate'),
+        # Each of these gave a traceback or played at full speed before the options were checked
+        # with the parameter table's rules.
+        (
+            ['replay.sh', 'BAG', '--clock-rate', '0'],
+            '--clock-rate 0.0: parameter clock_rate: 0.0 is',
+        ),
+        (['replay.sh', 'BAG', '--start-offset', 'nan'], 'start_offset: nan is not a finite'),
+        (['replay.sh', 'BAG', '--rate', 'nan'], 'parameter rate: nan is not a finite number'),
+        (['replay.sh', 'BAG', '--wait-timeout', '-1'], 'wait_timeout: -1.0 is below the minimum'),
+        (['replay.sh', 'BAG', '--clock-rate', '1e400'], 'clock_rate: inf is not a finite number'),
+        (['record.sh', '--all', '--ros-args', '-p', 'compression:=brotli'], 'is not one of none'),
     ],
 )
 def test_a_bad_parameter_stops_the_recorder_or_the_replayer_with_exit_code_2(

@@ -23,12 +23,14 @@ with exit code 0. Progress goes to stderr every ``progress_period`` seconds.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import IO, Any, NoReturn
 
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -38,9 +40,10 @@ from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from formation_ctrl.core.errors import ParameterError
 from formation_ctrl.recording.errors import BagError
 from formation_ctrl.recording.reader import BagInfo, BagMessage, BagTopic, open_bag, read_messages
-from formation_ctrl.recording.timing import Pacing
+from formation_ctrl.recording.timing import ClockSchedule, Pacing
 from formation_ctrl.ros.convert import import_message_type, time_msg
 from formation_ctrl.ros.interfaces import CLOCK, STACK, topic_of
 from formation_ctrl.ros.params import Param, load_parameters, on_change
@@ -69,6 +72,7 @@ class ReplayParams:
     wait_for_subscribers: int
     wait_timeout: float
     progress_period: float
+    schedule: str
 
 
 def _nonempty(value: str) -> str | None:
@@ -100,6 +104,12 @@ PARAMETERS = (
         'wait_timeout', 10.0, 'start anyway after this long [s]; 0 = never', low=0.0, high=_LONG
     ),
     Param('progress_period', 1.0, 'progress report period [s]; 0 = none', low=0.0, high=_LONG),
+    Param(
+        'schedule',
+        '',
+        'write every publication to this JSON-lines file (kind, topic, log time, due and actual '
+        'wall time since the pass began); empty: none',
+    ),
 )
 
 
@@ -142,8 +152,18 @@ class Replayer(StackNode):
         self._next: BagMessage | None = None
         self._pacing = Pacing(self.params.rate, 0.0, 0)
         self._last_log = 0
-        self._last_clock: int | None = None
-        self._next_clock = 0.0
+        self._ticks = ClockSchedule(1.0 / self.params.clock_rate, 0.0)
+        self._pass_start = 0.0
+        self._passes = 0
+        self._behind = 0.0
+        self._schedule: IO[str] | None = None
+        if self.params.schedule:
+            try:
+                self._schedule = open(self.params.schedule, 'w')  # noqa: SIM115 (on_finish)
+            except OSError as exc:
+                raise ParameterError(
+                    f'parameter schedule: cannot write a file there: {exc}'
+                ) from exc
         self._next_report = float('inf')
         self._passed = 0
         self._ack_deadline = 0.0
@@ -203,8 +223,9 @@ class Replayer(StackNode):
         first = self._next.log_time if self._next is not None else start_ns
         self._pacing = Pacing(self.params.rate, now, first)
         self._last_log = first
-        self._last_clock = None
-        self._next_clock = now
+        self._ticks = ClockSchedule(1.0 / self.params.clock_rate, now)
+        self._pass_start = now
+        self._passes += 1
         period = self.params.progress_period
         self._next_report = now + period if period > 0 else float('inf')
         self._passed = 0
@@ -215,10 +236,13 @@ class Replayer(StackNode):
         end = now + SLICE
         while self._next is not None:
             msg = self._next
-            if self._pacing.due(msg.log_time) > now:
+            due = self._pacing.due(msg.log_time)
+            if due > now:
                 break
-            self._publish_clock(msg.log_time)
+            if self.clock_publisher is not None:
+                self._publish_clock(self._ticks.before(msg.log_time), now)
             self.publishers_by_topic[msg.topic].publish(msg.data)
+            self._note('message', msg.log_time, due, now, msg.topic)
             self.published += 1
             self._passed += 1
             self._last_log = msg.log_time
@@ -230,9 +254,8 @@ class Replayer(StackNode):
             if now >= end:
                 return
         if self._next is not None:
-            if self.clock_publisher is not None and now >= self._next_clock:
-                self._publish_clock(self._pacing.position(now))
-                self._next_clock = now + 1.0 / self.params.clock_rate
+            if self.clock_publisher is not None:
+                self._publish_clock(self._ticks.waiting(now, self._pacing.position(now)), now)
             return
         if self.params.loop and self._passed:
             self._start_pass(now)
@@ -243,18 +266,46 @@ class Replayer(StackNode):
     def _ack_phase(self, now: float) -> None:
         acked = all(p.wait_for_all_acked(Duration()) for p in self._replay_publishers())
         if acked or now >= self._ack_deadline:
-            print(f'replay: done, {self.published} messages', file=sys.stderr, flush=True)
+            behind = (
+                f', at most {self._behind * 1e3:.1f} ms behind schedule' if self._behind else ''
+            )
+            print(f'replay: done, {self.published} messages{behind}', file=sys.stderr, flush=True)
             self.destroy_timer(self._timer)
             self.finish(EXIT_OK)
 
     # --- output ---
 
-    def _publish_clock(self, log_ns: int) -> None:
-        if self.clock_publisher is None:
+    def _publish_clock(self, value: int | None, now: float) -> None:
+        if value is not None and self.clock_publisher is not None:
+            self.clock_publisher.publish(ClockMsg(clock=time_msg(value)))
+            self._note('clock', value, None, now, CLOCK.name)
+
+    def _note(self, kind: str, log_ns: int, due: float | None, now: float, topic: str) -> None:
+        """Keep what was published when (the schedule file) and how late (the last line)."""
+        if due is not None and math.isfinite(due):
+            self._behind = max(self._behind, now - due)
+        if self._schedule is None:
             return
-        if self._last_clock is None or log_ns > self._last_clock:
-            self.clock_publisher.publish(ClockMsg(clock=time_msg(log_ns)))
-            self._last_clock = log_ns
+        entry: dict[str, Any] = {
+            'pass': self._passes,
+            'kind': kind,
+            'topic': topic,
+            'log_time': log_ns,
+            'at': now - self._pass_start,
+        }
+        if due is not None:
+            entry['due'] = due - self._pass_start if math.isfinite(due) else None
+        self._schedule.write(json.dumps(entry) + '\n')
+
+    def on_finish(self) -> None:
+        if self._schedule is not None:
+            self._schedule.close()
+            self._schedule = None
+
+    def destroy_node(self) -> None:
+        """Destroy the node; the schedule file is closed even if spinning ended by an error."""
+        self.on_finish()
+        super().destroy_node()
 
     def _report(self, log_time: int) -> None:
         done = (log_time - self.info.start_ns) * 1e-9
@@ -296,6 +347,9 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
         '--wait-timeout', type=float, metavar='S', help='... or after S s (default 10)'
     )
     parser.add_argument('--quiet', action='store_true', help='no progress reports')
+    parser.add_argument(
+        '--schedule', metavar='FILE', help='write every publication and its timing to FILE'
+    )
     args = parser.parse_args(argv)
     values: dict[str, Any] = {
         'bag': args.bag,
@@ -307,7 +361,16 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
         'wait_for_subscribers': args.wait_for_subscribers,
         'wait_timeout': args.wait_timeout,
         'progress_period': 0.0 if args.quiet else None,
+        'schedule': args.schedule,
     }
+    rows = {p.name: p for p in PARAMETERS}
+    for name, value in values.items():
+        if value is None:
+            continue
+        try:
+            rows[name].validate(value)
+        except ParameterError as err:
+            parser.error(f'--{name.replace("_", "-")} {value!r}: {err}')
     overrides = [Parameter(k, value=v) for k, v in values.items() if v is not None]
     if args.topics:
         overrides.append(Parameter('topics', Parameter.Type.STRING_ARRAY, list(args.topics)))

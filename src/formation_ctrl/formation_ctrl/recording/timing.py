@@ -4,6 +4,9 @@
 * :func:`drained`: when a recorder asked to stop may close its bag.
 * :class:`Pacing`: when the replayer publishes a message of a given log time, and which replay
   time it has reached; re-anchored when the rate changes during a replay.
+* :class:`ClockSchedule`: which /clock values the replayer publishes (before a message of a
+  later log time, and every clock period of wall time while it waits), never one twice or
+  backwards.
 
 Log times are integers [ns]; wall times are floats [s of a monotonic clock].
 """
@@ -15,7 +18,7 @@ from dataclasses import dataclass
 
 from formation_ctrl.recording.types import stamp_ns
 
-__all__ = ['LOG_TIME_POLICIES', 'LogTimes', 'Pacing', 'drained']
+__all__ = ['LOG_TIME_POLICIES', 'ClockSchedule', 'LogTimes', 'Pacing', 'drained']
 
 #: ``stamp``: the message's own time (header stamp, clock value); ``receive``: reception time.
 LOG_TIME_POLICIES = ('stamp', 'receive')
@@ -92,3 +95,38 @@ class Pacing:
         publishing as fast as possible), so nothing jumps or repeats."""
         reached = self.position(wall) if self.rate > 0 else last_log
         return Pacing(rate, wall, max(reached, last_log))
+
+
+class ClockSchedule:
+    """The /clock values of a replay pass: strictly increasing log times [ns].
+
+    :meth:`before` is asked before each message is published, :meth:`waiting` while the
+    replay waits for the next message; each returns the value to publish now, or None.
+    ``period``: wall time between two clock values while waiting [s].
+    """
+
+    def __init__(self, period: float, wall0: float) -> None:
+        if not period > 0:
+            raise ValueError(f'clock period {period!r} is not a positive number of seconds')
+        self.period = period
+        self.last: int | None = None
+        self.next_wall = wall0
+
+    def _take(self, log_ns: int) -> int | None:
+        if self.last is not None and log_ns <= self.last:
+            return None
+        self.last = log_ns
+        return log_ns
+
+    def before(self, log_ns: int) -> int | None:
+        """The clock value to publish before a message of log time ``log_ns``: that log time,
+        unless the clock is there already."""
+        return self._take(log_ns)
+
+    def waiting(self, wall: float, reached: int) -> int | None:
+        """The clock value to publish at wall time ``wall`` [s] while waiting, the replay
+        having reached log time ``reached`` [ns]: once a period, and only forwards."""
+        if wall < self.next_wall:
+            return None
+        self.next_wall = wall + self.period
+        return self._take(reached)
