@@ -18,8 +18,12 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from formation_ctrl.recording.errors import BagError
 from formation_ctrl.recording.reader import MessageDecoder, open_bag, read_messages
 from formation_ctrl.recording.repair import repair_bag
+from formation_ctrl.recording.types import MessageTypes
+from formation_ctrl.recording.writer import new_writer
 
 from .bag_helpers import STORE, clock, record_spans, small_bag, stack_bag
+
+CLOCK_MSG = MessageTypes().definition('rosgraph_msgs/msg/Clock').encode()
 
 
 def flipped(path: Path, offset: int, mask: int = 0x55) -> None:
@@ -177,3 +181,24 @@ def test_bytes_that_do_not_fit_the_stored_definition_are_a_bag_error_not_a_trace
         decoder.decode(odom.data[:12], odom.type_name)
     with pytest.raises(BagError, match='message of 3 bytes does not decode'):
         decoder.decode(odom.data[:3], odom.type_name)
+
+
+def test_a_damaged_attachment_is_a_bag_error_and_repair_keeps_the_messages_around_it(tmp_path):
+    path = tmp_path / 'a.mcap'
+    with open(path, 'wb') as out:
+        writer = new_writer(out, 'none', chunk_size=64)
+        writer.start(profile='ros2', library='formation_ctrl test')
+        schema = writer.register_schema('rosgraph_msgs/msg/Clock', 'ros2msg', CLOCK_MSG)
+        channel = writer.register_channel('/clock', 'cdr', schema)
+        for k in range(6):
+            writer.add_message(channel, k, clock(k), k)
+            if k == 2:
+                writer.add_attachment(0, 0, 'notes.txt', 'text/plain', b'an attached text')
+        writer.finish()
+    assert [m.data for m in read_messages(path)] == [clock(k) for k in range(6)]
+    flipped(path, path.read_bytes().index(b'an attached text') + 3)
+    with pytest.raises(BagError, match=rf'{re.escape(str(path))} is damaged'):
+        open_bag(path)
+    report = repair_bag(path)
+    assert report.messages == 6 and any('attachment' in d for d in report.damage)
+    assert [m.data for m in read_messages(path)] == [clock(k) for k in range(6)]
