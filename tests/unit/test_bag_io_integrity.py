@@ -15,6 +15,7 @@ from mcap.records import Chunk, DataEnd, Footer
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from formation_ctrl.cli import bag_cli
 from formation_ctrl.recording.errors import BagError
 from formation_ctrl.recording.reader import MessageDecoder, open_bag, read_messages
 from formation_ctrl.recording.repair import repair_bag
@@ -202,3 +203,17 @@ def test_a_damaged_attachment_is_a_bag_error_and_repair_keeps_the_messages_aroun
     report = repair_bag(path)
     assert report.messages == 6 and any('attachment' in d for d in report.damage)
     assert [m.data for m in read_messages(path)] == [clock(k) for k in range(6)]
+
+
+def test_bag_info_prints_the_notes_and_names_a_damaged_file_without_a_traceback(tmp_path, capsys):
+    small_bag(tmp_path / 'b', steps=40, flush_every=10)
+    mcap = tmp_path / 'b' / 'b_0.mcap'
+    start, end = spans_of(mcap, 'ChunkIndex')[0]
+    flipped(mcap, end - 2)
+    assert bag_cli.main(['info', str(tmp_path / 'b')]) == 0
+    assert 'note: the summary fails its CRC' in capsys.readouterr().out
+    start, end = spans_of(mcap, 'Chunk')[0]
+    flipped(mcap, end - 2)
+    assert bag_cli.main(['info', str(tmp_path / 'b')]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith('bag_tool: bag ') and 'is damaged' in err and 'Traceback' not in err

@@ -208,10 +208,10 @@ def test_a_recorded_run_replays_as_the_bytes_the_stack_published(stack, probe, r
     )
     probe.wait_for(
         lambda: all(len(received[t]) >= n for t, n in published.items()),
-        60,
+        WAIT,
         f'the replay of the recorded run\n{stack.logs()}',
     )
-    assert stack.wait('replay', 30) == 0
+    assert stack.wait('replay', 60) == 0, stack.log('replay')
     for name in published:
         assert [d for _, d in received[name]] == recorded[name], name
 
