@@ -12,15 +12,27 @@ policy and the control period. Each step it
    robot's limits (:meth:`RobotController.command`; :mod:`formation_ctrl.core.laws`,
    :mod:`formation_ctrl.core.limits`).
 
+3. with a safety filter (``ControllerConfig.safety``), filters that command against the
+   robots it senses at this step (``sensed``: their poses; sensing, not formation
+   communication: :mod:`formation_ctrl.core.safety`).
+
+Formation changes (``ControllerConfig.segments``, from the scenario's schedule): from each
+change's step on, the robot's gains, couplings, offset, desired heading track and law are those
+of the changed configuration (:meth:`RobotController.configuration`); the step of a sample
+decides, in ``observe`` as in ``command``. A change accepted while running reaches a controller
+as a new schedule (:meth:`RobotController.reschedule`).
+
 The calls, and their order, are exactly those of the sampled-data reference simulator
 (:func:`formation_ctrl.core.reference.simulate_sampled`), so a lockstep run equals it to rounding.
 """
 
 from __future__ import annotations
 
+import bisect
+import dataclasses
 import hashlib
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -31,7 +43,13 @@ from formation_ctrl.core.control_law import Coupling, RobotGains, tracking_error
 from formation_ctrl.core.errors import FormationError
 from formation_ctrl.core.laws import ControlLaw, law_control, law_mu, law_share
 from formation_ctrl.core.limits import Limits, saturate
-from formation_ctrl.core.scenario import Scenario
+from formation_ctrl.core.safety import Pose, SafetySettings, safety_filter
+from formation_ctrl.core.scenario import (
+    FormationSchedule,
+    RobotConfiguration,
+    Scenario,
+    schedule_of,
+)
 from formation_ctrl.core.trajectory import (
     DesiredState,
     HeadingTrack,
@@ -127,6 +145,9 @@ class ControllerConfig:
     heading continued along time (:class:`~formation_ctrl.core.trajectory.HeadingTrack`, built
     from the scenario exactly as the reference simulator's); without it the desired heading is
     the VC-relative branch (only correct while the robot moves forwards in the VC frame).
+    ``safety`` the fleet's safety filter (None: none); ``segments`` the robot's configurations
+    after formation changes, in step order (each from its ``first_step``; the fields above are
+    the configuration before the first change).
     """
 
     robot_id: int
@@ -141,6 +162,8 @@ class ControllerConfig:
     links: LinkImpairment = LinkImpairment()
     heading: HeadingTrack | None = None
     law: ControlLaw = ControlLaw()
+    safety: SafetySettings | None = None
+    segments: tuple[RobotConfiguration, ...] = ()
 
     @classmethod
     def from_scenario(
@@ -150,6 +173,7 @@ class ControllerConfig:
         stale_after: float = 0.25,
         limits: Limits | None = None,
         links: LinkImpairment | None = None,
+        schedule: FormationSchedule | None = None,
     ) -> ControllerConfig:
         """Extract what robot ``robot_id`` may know from a whole scenario (a FormationError
         names an unknown robot).
@@ -157,6 +181,8 @@ class ControllerConfig:
         The law and the limits are the robot's own from the scenario; ``limits`` (an
         operator's, e.g. ``--v-max``) tighten them bound by bound
         (:meth:`~formation_ctrl.core.limits.Limits.combined`; given alone, it is used as is).
+        The safety filter is the scenario's; ``segments`` come from ``schedule`` (default: the
+        scenario's own changes, :func:`~formation_ctrl.core.scenario.schedule_of`).
         """
         if robot_id not in scenario.robot_ids:
             raise FormationError(
@@ -182,11 +208,54 @@ class ControllerConfig:
             links=links if links is not None else LinkImpairment(),
             heading=scenario.heading_track(robot_id),
             law=spec.law,
+            safety=scenario.safety,
+            segments=_segments(scenario, robot_id, schedule),
         )
 
     @property
     def neighbours(self) -> tuple[int, ...]:
+        """The neighbours before the first change (see :meth:`neighbours_at`)."""
         return tuple(c.neighbour for c in self.couplings)
+
+    def configuration_at(self, step: int) -> RobotConfiguration | None:
+        """The changed configuration in effect at ``step`` (None: the initial fields apply)."""
+        n = bisect.bisect_right([c.first_step for c in self.segments], step)
+        return self.segments[n - 1] if n else None
+
+    def neighbours_at(self, step: int) -> tuple[int, ...]:
+        """The neighbours whose errors mu_i uses at control step ``step``."""
+        segment = self.configuration_at(step)
+        return self.neighbours if segment is None else segment.neighbours
+
+    @property
+    def all_neighbours(self) -> tuple[int, ...]:
+        """Every neighbour of any configuration, sorted (the topics to subscribe to)."""
+        found = set(self.neighbours)
+        for segment in self.segments:
+            found.update(segment.neighbours)
+        return tuple(sorted(found))
+
+    def next_change_step(self, step: int) -> int | None:
+        """The first step after ``step`` at which this robot's configuration changes."""
+        for segment in self.segments:
+            if segment.first_step > step:
+                return segment.first_step
+        return None
+
+    def with_schedule(self, schedule: FormationSchedule) -> ControllerConfig:
+        """This configuration with the segments of ``schedule`` (e.g. after a change accepted
+        while running)."""
+        return dataclasses.replace(
+            self, segments=_segments(schedule.scenario, self.robot_id, schedule)
+        )
+
+
+def _segments(
+    scenario: Scenario, robot_id: int, schedule: FormationSchedule | None
+) -> tuple[RobotConfiguration, ...]:
+    """Robot ``robot_id``'s configurations after the first change of ``schedule``."""
+    chosen = schedule_of(scenario) if schedule is None else schedule
+    return chosen.robot_configurations(robot_id)[1:]
 
 
 class HeadingUnwrapper:
@@ -268,7 +337,9 @@ class Command(NamedTuple):
 
     ``v`` [m/s], ``omega`` [rad/s] (after limits), ``v_law``/``omega_law`` before limits,
     ``mu (2,)`` [m/s; world frame], ``lyapunov_share`` the robot's share of V (eq. (9)),
-    ``missing`` the neighbours whose error was not used, ``saturated`` whether a limit acted.
+    ``missing`` the neighbours whose error was not used, ``saturated`` whether a limit acted;
+    ``filtered`` whether the safety filter changed the command, ``fallback`` whether its QP was
+    infeasible and the robot stops.
     """
 
     v: float
@@ -279,6 +350,8 @@ class Command(NamedTuple):
     lyapunov_share: float
     missing: tuple[int, ...]
     saturated: bool
+    filtered: bool = False
+    fallback: bool = False
 
 
 class RobotController:
@@ -289,6 +362,38 @@ class RobotController:
         self._unwrap = HeadingUnwrapper(config.initial_heading)
         self._last_t: float | None = None
         self._last_omega = 0.0
+        self._last_step = -1
+        self._use(config)
+
+    def _use(self, config: ControllerConfig) -> None:
+        self.config = config
+        self._starts = [c.first_step for c in config.segments]
+        self._initial = (config.gains, config.couplings, config.offset, config.heading, config.law)
+
+    def configuration(
+        self, step: int
+    ) -> tuple[RobotGains, tuple[Coupling, ...], Offset, HeadingTrack | None, ControlLaw]:
+        """``(gains, couplings, offset, heading track, law)`` in effect at control step
+        ``step`` (after the formation changes up to it)."""
+        n = bisect.bisect_right(self._starts, step) if self._starts else 0
+        if n == 0:
+            return self._initial
+        c = self.config.segments[n - 1]
+        return c.gains, c.couplings, c.offset, c.heading, c.law
+
+    def reschedule(self, schedule: FormationSchedule) -> None:
+        """Use the configurations of ``schedule`` from now on (a change accepted while
+        running). A FormationError if it changes a step this controller already computed."""
+        new = self.config.with_schedule(schedule)
+        step = self._last_step
+        if step >= 0 and not _same_configuration(
+            _configuration_of(self.config, step), _configuration_of(new, step)
+        ):
+            raise FormationError(
+                f'robot {self.config.robot_id}: the new schedule changes the configuration of '
+                f'step {step}, which was already computed'
+            )
+        self._use(new)
 
     def observe(
         self, step: int, t: float, x: float, y: float, yaw: float, ref: Reference, ref_t: float
@@ -305,25 +410,51 @@ class RobotController:
         pose = np.array((float(x), float(y), self._unwrap(yaw, predicted)))
         self._last_t = t
         reference = extrapolate_reference(ref, t - ref_t)
-        desired = desired_from_reference(reference, self.config.offset, t, self.config.heading)
+        _, _, offset, heading, _ = self.configuration(step)
+        desired = desired_from_reference(reference, offset, t, heading)
         e, theta_e = tracking_error(pose, desired, self.config.wrap_heading_error)
         return ErrorSample(step, t, pose, desired, e, theta_e)
 
-    def command(self, own: ErrorSample, neighbour_errors: Mapping[int, Vector]) -> Command:
+    def command(
+        self,
+        own: ErrorSample,
+        neighbour_errors: Mapping[int, Vector],
+        sensed: Sequence[tuple[int, Pose]] = (),
+    ) -> Command:
         """The command of the scenario's law (eq. (7)-(8), or the bounded law) from the robot's
-        own sample and its neighbours' errors ``(2,)`` [m], saturated into the robot's limits.
+        own sample and its neighbours' errors ``(2,)`` [m], saturated into the robot's limits,
+        then filtered by the safety filter against ``sensed``: ``(robot id, pose (3,))`` of the
+        robots sensed at this step (within the sensing radius, see
+        :func:`~formation_ctrl.core.safety.sensed_within`; ignored without a filter).
 
         Neighbours absent from ``neighbour_errors`` (missing or stale) are left out of mu_i,
-        as if their link were cut (a documented policy, see docs/nodes.md).
+        as if their link were cut (a documented policy, see docs/nodes.md). The gains,
+        couplings and law are those in effect at the sample's step.
         """
         cfg = self.config
-        present = tuple(c for c in cfg.couplings if c.neighbour in neighbour_errors)
-        missing = tuple(c.neighbour for c in cfg.couplings if c.neighbour not in neighbour_errors)
-        mu_i = law_mu(cfg.law, own.e, neighbour_errors, cfg.gains, present)
-        v_law, omega_law = law_control(
-            cfg.law, own.pose, own.desired, own.theta_e, mu_i, cfg.gains
-        )
+        gains, couplings, _, _, law = self.configuration(own.step)
+        present = tuple(c for c in couplings if c.neighbour in neighbour_errors)
+        missing = tuple(c.neighbour for c in couplings if c.neighbour not in neighbour_errors)
+        mu_i = law_mu(law, own.e, neighbour_errors, gains, present)
+        v_law, omega_law = law_control(law, own.pose, own.desired, own.theta_e, mu_i, gains)
         v, omega, acted = saturate(v_law, omega_law, cfg.limits)
+        filtered = fallback = False
+        if cfg.safety is not None and sensed:
+            out = safety_filter(own.pose, v, omega, sensed, cfg.safety, cfg.limits)
+            v, omega, filtered, fallback = out.v, out.omega, out.filtered, out.fallback
         self._last_omega = omega
-        share = law_share(cfg.law, own.e, own.theta_e, cfg.gains, present, neighbour_errors)
-        return Command(v, omega, v_law, omega_law, mu_i, share, missing, acted)
+        self._last_step = max(self._last_step, own.step)
+        share = law_share(law, own.e, own.theta_e, gains, present, neighbour_errors)
+        return Command(v, omega, v_law, omega_law, mu_i, share, missing, acted, filtered, fallback)
+
+
+def _configuration_of(config: ControllerConfig, step: int) -> tuple[object, ...]:
+    segment = config.configuration_at(step)
+    if segment is None:
+        return (config.gains, config.couplings, config.offset, config.heading, config.law)
+    return (segment.gains, segment.couplings, segment.offset, segment.heading, segment.law)
+
+
+def _same_configuration(a: tuple[object, ...], b: tuple[object, ...]) -> bool:
+    """The same gains, couplings and law, and the same offset and heading objects."""
+    return a[0] == b[0] and a[1] == b[1] and a[4] == b[4] and a[2] is b[2] and a[3] is b[3]

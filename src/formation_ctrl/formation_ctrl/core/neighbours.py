@@ -15,13 +15,20 @@ for its own sample of step k, :meth:`NeighbourBuffer.select` decides which neigh
   it is first heard: since the robot's first sample) is left out of mu_i, as if the link were
   cut, until it is heard again; the first time a neighbour goes stale is reported once.
 
+With formation changes the neighbours depend on the step: the buffer keeps the errors of every
+neighbour of any configuration (``neighbours``, e.g.
+:attr:`~formation_ctrl.core.controller_core.ControllerConfig.all_neighbours`) and, for step k,
+wants only those of ``neighbours_at(k)``
+(:meth:`~formation_ctrl.core.controller_core.ControllerConfig.neighbours_at`); a neighbour
+added by a change has its grace period from the first sample that wants it.
+
 Pure and deterministic: the node feeds it messages and samples and logs what it reports.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import NamedTuple
@@ -109,7 +116,8 @@ class NeighbourBuffer:
 
     ``neighbours``: the ids whose errors are kept (in the order mu_i lists them); ``links``:
     the injected impairment of the incoming links; ``policy`` may be replaced while running
-    (e.g. a new ``stale_after``).
+    (e.g. a new ``stale_after``); ``neighbours_at``: the neighbours wanted at a step (default:
+    all of ``neighbours`` at every step); both can be replaced with :meth:`set_neighbours`.
     """
 
     def __init__(
@@ -119,6 +127,7 @@ class NeighbourBuffer:
         links: LinkImpairment,
         policy: NeighbourPolicy,
         buffer_steps: int = BUFFER_STEPS,
+        neighbours_at: Callable[[int], Sequence[int]] | None = None,
     ) -> None:
         self.receiver = receiver
         self.links = links
@@ -128,7 +137,21 @@ class NeighbourBuffer:
         self._latest: dict[int, tuple[float, np.ndarray]] = {}
         self._stale: set[int] = set()
         self._ever_stale: set[int] = set()
-        self._first_t: float | None = None
+        self._wanted_since: dict[int, float] = {}
+        self._neighbours_at = neighbours_at
+
+    def set_neighbours(
+        self, neighbours: Sequence[int], neighbours_at: Callable[[int], Sequence[int]] | None
+    ) -> None:
+        """Keep the errors of ``neighbours`` from now on (those kept so far stay) and want
+        ``neighbours_at(step)`` at each step (a formation change accepted while running)."""
+        for j in neighbours:
+            self._steps.setdefault(j, {})
+        for j in [j for j in self._steps if j not in neighbours]:
+            del self._steps[j]
+            self._latest.pop(j, None)
+            self._stale.discard(j)
+        self._neighbours_at = neighbours_at
 
     @property
     def stale(self) -> frozenset[int]:
@@ -153,16 +176,21 @@ class NeighbourBuffer:
     def select(self, step: int, t: float, trigger: Trigger) -> Selection:
         """The neighbour errors for the robot's sample of ``step`` at ``t`` [s] (module doc).
 
-        The first call fixes the start of the grace period of neighbours never heard.
+        The first call that wants a neighbour starts its grace period (while never heard).
         """
-        if self._first_t is None:
-            self._first_t = t
         policy = self.policy
         force = policy.may_stop_waiting(trigger)
         links = self.links
         errors: dict[int, np.ndarray] = {}
         dropped: list[int] = []
-        for j, steps in self._steps.items():
+        chosen = list(self._steps.items())
+        if self._neighbours_at is not None:
+            now = set(self._neighbours_at(step))
+            chosen = [(j, kept) for j, kept in chosen if j in now]
+            self._stale.intersection_update(now)
+        for j, _ in chosen:
+            self._wanted_since.setdefault(j, t)
+        for j, steps in chosen:
             wanted = links.source_step(j, self.receiver, step) if links.active else step
             if wanted is None:
                 continue  # injected impairment: nothing from j yet (its term drops out)
@@ -173,8 +201,9 @@ class NeighbourBuffer:
             if policy.lockstep:
                 return Selection(None, tuple(dropped))
             latest = self._latest.get(j)
+            since = self._wanted_since[j]
             heard_recently = latest is not None and t - latest[0] <= policy.stale_after
-            in_grace = latest is None and t - self._first_t <= policy.stale_after
+            in_grace = latest is None and t - since <= policy.stale_after
             if heard_recently or in_grace:
                 if not force:
                     return Selection(None, tuple(dropped))
