@@ -25,7 +25,13 @@
   timeout, exit code; stale-neighbour episodes: runs of samples in which a robot's controller
   left a neighbour out (``missing_neighbours`` of its status);
 * perturbations: each displacement and the recovery times after it (tracking and formation
-  below 1 cm and 1 mm, within the segment up to the next perturbation).
+  below 1 cm and 1 mm, within the segment up to the next perturbation);
+* safety (when the run had a safety filter, ``safety_distance`` its min_distance [m]): the
+  episodes of consecutive samples in which a pair was closer than it (violations), and per
+  robot the steps in which the filter changed the command and those in which its QP was
+  infeasible and the robot stopped (fallbacks), when known;
+* formation changes (``change_times`` [s]): listed, and their steps are left out of the V
+  check like perturbations (V is a different function after a change).
 
 :meth:`Verdict.to_json` and :meth:`Verdict.to_markdown` render it. Command line (writes
 ``verdict.json`` and ``verdict.md`` beside the run, prints the headline)::
@@ -34,8 +40,10 @@
         [--collision-distance D] [--out DIR]
 
 RUN is a bag directory (or its .mcap) or a reference run (.npz); without ``--summary`` a
-``summary.json`` in the run's folder is used if there is one. Exit code 0, 1 if the run cannot
-be read, 2 for bad arguments.
+``summary.json`` in the run's folder is used if there is one. The safety distance and the
+change times come from a reference run's own arrays, else from the scenario (``--scenario``,
+the bag folder's ``scenario.yaml``, or ``config/<name>.yaml`` of this workspace). Exit code 0,
+1 if the run cannot be read, 2 for bad arguments.
 """
 
 from __future__ import annotations
@@ -56,7 +64,9 @@ from numpy.typing import NDArray
 from formation_ctrl.analysis.metrics import V_FLOOR, V_RISE, coordination_signal, segments
 from formation_ctrl.analysis.run_data import RunData, load_run
 from formation_ctrl.core.errors import FormationError
-from formation_ctrl.core.reference import settling_time
+from formation_ctrl.core.paths import repository_root
+from formation_ctrl.core.reference import RunResult, settling_time
+from formation_ctrl.core.scenario import load_scenario, schedule_of
 
 __all__ = [
     'COLLISION_DISTANCE',
@@ -65,12 +75,14 @@ __all__ = [
     'Perturbation',
     'Proximity',
     'RobotSaturation',
+    'Safety',
     'StaleEpisode',
     'Timing',
     'VRise',
     'Verdict',
     'compute_verdict',
     'main',
+    'verdict_inputs',
     'write_verdict',
 ]
 
@@ -197,6 +209,22 @@ class Perturbation:
 
 
 @dataclass(frozen=True)
+class Safety:
+    """The safety filter's record: ``min_distance`` [m] it keeps; ``violations`` the episodes
+    closer than that; per robot the steps in which it changed the command (``filtered``) and in
+    which its QP was infeasible and the robot stopped (``fallbacks``), empty when unknown."""
+
+    min_distance: float
+    violations: tuple[Collision, ...]
+    filtered: tuple[RobotSaturation, ...]
+    fallbacks: tuple[RobotSaturation, ...]
+
+    @property
+    def fallback_count(self) -> int:
+        return sum(f.saturated for f in self.fallbacks)
+
+
+@dataclass(frozen=True)
 class Verdict:
     """The verdict of one run (see the module docstring)."""
 
@@ -221,6 +249,8 @@ class Verdict:
     timing: Timing | None
     stale: tuple[StaleEpisode, ...]
     perturbations: tuple[Perturbation, ...]
+    safety: Safety | None = None
+    changes: tuple[float, ...] = ()
 
     @property
     def convergence(self) -> Convergence:
@@ -255,6 +285,13 @@ class Verdict:
             out.append(f'simulator exit code {self.timing.exit_code}')
         if self.stale:
             out.append(f'{len(self.stale)} stale-neighbour episode(s)')
+        if self.safety is not None and self.safety.violations:
+            out.append(
+                f'{len(self.safety.violations)} safety violation episode(s) (closer than '
+                f'{self.safety.min_distance:g} m)'
+            )
+        if self.safety is not None and self.safety.fallback_count:
+            out.append(f'{self.safety.fallback_count} safety fallback stop(s)')
         return tuple(out)
 
     def to_dict(self) -> dict[str, Any]:
@@ -267,6 +304,10 @@ class Verdict:
         for key in ('saturation', 'enforced'):
             for row, item in zip(data[key], getattr(self, key), strict=True):
                 row['share'] = item.share
+        if self.safety is not None:
+            for key in ('filtered', 'fallbacks'):
+                for row, item in zip(data['safety'][key], getattr(self.safety, key), strict=True):
+                    row['share'] = item.share
         return {'format': 1, **_finite(data)}
 
     def to_json(self) -> str:
@@ -356,16 +397,18 @@ class Verdict:
                     f'{c.samples} | {c.min_distance:.4g} m |'
                     for c in p.collisions
                 ]
+        lines += self._safety_lines()
         lines += ['', '## Lyapunov function V', '']
         if self.v_monotone:
             lines.append(
                 f'Monotone: no rise above {self.v_tolerance:g} of V while V > '
-                f'{self.v_floor:.3g} (perturbation steps excluded).'
+                f'{self.v_floor:.3g} (perturbation and formation-change steps excluded).'
             )
         else:
             lines += [
                 f'V rose at {self.v_rise_count} sample(s) (rises above {self.v_tolerance:g} of V '
-                f'while V > {self.v_floor:.3g}; perturbation steps excluded):',
+                f'while V > {self.v_floor:.3g}; perturbation and formation-change steps '
+                'excluded):',
                 '',
                 '| from | to | samples | V before | largest relative rise |',
                 '|---|---|---|---|---|',
@@ -400,6 +443,15 @@ class Verdict:
         else:
             lines.append('')
             lines.append('No stale-neighbour episode (in the samples with a status).')
+        if self.changes:
+            lines += [
+                '',
+                '## Formation changes',
+                '',
+                'The formation changed at t = '
+                + ', '.join(f'{c:g} s' for c in self.changes)
+                + '.',
+            ]
         lines += ['', '## Perturbations', '']
         if not self.perturbations:
             lines.append('None.')
@@ -416,6 +468,37 @@ class Verdict:
                 ),
             ]
         return '\n'.join(lines) + '\n'
+
+    def _safety_lines(self) -> list[str]:
+        s = self.safety
+        if s is None:
+            return []
+        lines = ['', '## Safety filter', '']
+        if s.violations:
+            lines += [
+                f'min_distance {s.min_distance:g} m: {len(s.violations)} violation episode(s):',
+                '',
+                '| pair | from | to | samples | closest |',
+                '|---|---|---|---|---|',
+                *(
+                    f'| {c.pair[0]}-{c.pair[1]} | {c.start:.3f} s | {c.end:.3f} s | '
+                    f'{c.samples} | {c.min_distance:.4g} m |'
+                    for c in s.violations
+                ),
+            ]
+        else:
+            lines.append(f'min_distance {s.min_distance:g} m: no pair ever closer.')
+        if s.filtered:
+            lines += [
+                '',
+                '| robot | steps filtered | fallback stops | of |',
+                '|---|---|---|---|',
+                *(
+                    f'| {f.robot} | {f.saturated} | {b.saturated} | {f.steps} |'
+                    for f, b in zip(s.filtered, s.fallbacks, strict=True)
+                ),
+            ]
+        return lines
 
 
 def _t(value: float | None) -> str:
@@ -564,7 +647,7 @@ class _Episodes:
         return self.done
 
 
-def _v_rises(run: RunData) -> tuple[float, int, tuple[VRise, ...]]:
+def _v_rises(run: RunData, changes: Sequence[float] = ()) -> tuple[float, int, tuple[VRise, ...]]:
     v = run.V
     if v.size < 2 or not np.any(np.isfinite(v)):
         return 0.0, 0, ()
@@ -572,8 +655,8 @@ def _v_rises(run: RunData) -> tuple[float, int, tuple[VRise, ...]]:
     step = np.diff(v)
     with np.errstate(invalid='ignore'):
         rises = (step > V_RISE * np.abs(v[:-1])) & (v[:-1] > floor)
-    for mark in run.perturbations:
-        k = int(np.searchsorted(run.t, mark.time - 1e-9))
+    for time in [*(mark.time for mark in run.perturbations), *changes]:
+        k = int(np.searchsorted(run.t, time - 1e-9))
         if 0 < k <= rises.size:
             rises[k - 1] = False
     where = np.flatnonzero(rises)
@@ -658,14 +741,55 @@ def _perturbations(run: RunData, tracking: Array, formation: Array) -> tuple[Per
     return tuple(out)
 
 
+def _flag_counts(run: RunData, flags: Array | None) -> tuple[RobotSaturation, ...]:
+    """Per robot: steps with the flag set, of the steps known (``flags (K, N)``)."""
+    if flags is None:
+        return ()
+    values = np.asarray(flags, dtype=np.float64)
+    if values.shape != (run.t.size, len(run.robot_ids)):
+        raise FormationError(
+            f'{run.source}: safety flags of shape {values.shape}, need '
+            f'({run.t.size}, {len(run.robot_ids)})'
+        )
+    known = np.isfinite(values)
+    return tuple(
+        RobotSaturation(
+            i,
+            int(np.count_nonzero(values[known[:, c], c] > 0.5)),
+            int(np.count_nonzero(known[:, c])),
+        )
+        for c, i in enumerate(run.robot_ids)
+    )
+
+
+def _safety(
+    run: RunData, distance: float | None, filtered: Array | None, fallback: Array | None
+) -> Safety | None:
+    if not distance:
+        return None
+    if not distance > 0.0:
+        raise FormationError(f'safety_distance must be > 0 m, got {distance!r}')
+    violations = _proximity(run, distance, None).collisions
+    return Safety(
+        float(distance), violations, _flag_counts(run, filtered), _flag_counts(run, fallback)
+    )
+
+
 def compute_verdict(
     run: RunData,
     summary: Mapping[str, Any] | None = None,
     *,
     collision_distance: float = COLLISION_DISTANCE,
+    safety_distance: float | None = None,
+    filtered: Array | None = None,
+    fallback: Array | None = None,
+    change_times: Sequence[float] = (),
 ) -> Verdict:
     """The :class:`Verdict` of ``run`` (and of the simulator's ``summary``, a mapping as in
-    summary.json, when given); ``collision_distance`` [m] > 0."""
+    summary.json, when given); ``collision_distance`` [m] > 0. With a safety filter:
+    ``safety_distance`` its min_distance [m] and, when known, its ``filtered`` and ``fallback``
+    flags ``(K, N)`` (1/True where set, NaN where unknown); ``change_times`` [s] the formation
+    changes (:func:`verdict_inputs` gathers them from a reference run and its scenario)."""
     if not collision_distance > 0.0:
         raise FormationError(f'collision_distance must be > 0 m, got {collision_distance!r}')
     if run.t.size == 0:
@@ -677,7 +801,8 @@ def compute_verdict(
         coordination_signal(run, groups) if len(run.components) > 1 else coordination_signal(run)
     )
     source, saturation = _saturation(run)
-    floor, count, rises = _v_rises(run)
+    changes = tuple(float(c) for c in change_times if run.t[0] <= c <= run.t[-1])
+    floor, count, rises = _v_rises(run, changes)
     return Verdict(
         name=run.name,
         source=run.source,
@@ -700,7 +825,42 @@ def compute_verdict(
         timing=_timing(summary),
         stale=_stale(run),
         perturbations=_perturbations(run, tracking, formation),
+        safety=_safety(run, safety_distance, filtered, fallback),
+        changes=changes,
     )
+
+
+def verdict_inputs(
+    result: RunResult | None = None, scenario_path: Path | str | None = None
+) -> dict[str, Any]:
+    """The keyword arguments of :func:`compute_verdict` about safety and formation changes:
+    a reference run's own arrays (``result``), or else a scenario file's ``safety.min_distance``
+    and the times of its scheduled changes."""
+    if result is not None:
+        return {
+            'safety_distance': result.safety_distance or None,
+            'filtered': result.filtered,
+            'fallback': result.fallback,
+            'change_times': tuple(result.change_times if result.change_times is not None else ()),
+        }
+    if scenario_path is None:
+        return {}
+    sc = load_scenario(scenario_path, check_period=False)
+    return {
+        'safety_distance': sc.safety.min_distance if sc.safety is not None else None,
+        'change_times': schedule_of(sc).change_times,
+    }
+
+
+def _scenario_file(path: Path, run: RunData, given: str | None) -> Path | None:
+    """The scenario a run's safety and changes are read from (see the module docstring)."""
+    if given:
+        return Path(given)
+    folder = path if path.is_dir() else path.parent
+    for candidate in (folder / 'scenario.yaml', repository_root() / 'config' / f'{run.name}.yaml'):
+        if candidate.is_file():
+            return candidate
+    return None
 
 
 def write_verdict(verdict: Verdict, folder: Path) -> tuple[Path, Path]:
@@ -747,7 +907,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         run = load_run(path, args.scenario)
         summary_path = Path(args.summary) if args.summary else folder / 'summary.json'
         summary = _read_summary(summary_path) if args.summary or summary_path.is_file() else None
-        verdict = compute_verdict(run, summary, collision_distance=args.collision_distance)
+        result = RunResult.load(path) if path.suffix == '.npz' else None
+        extras = verdict_inputs(result, _scenario_file(path, run, args.scenario))
+        verdict = compute_verdict(
+            run, summary, collision_distance=args.collision_distance, **extras
+        )
         written = write_verdict(verdict, Path(args.out) if args.out else folder)
     except (FormationError, OSError) as exc:
         print(f'verdict: {exc}', file=sys.stderr)
