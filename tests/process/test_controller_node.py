@@ -1,18 +1,24 @@
-"""The controller node constructed in this process: its names, its parameters, its checks."""
+"""The controller node constructed in this process: its names, its parameters, its checks, what
+it publishes for its inputs."""
 
 from __future__ import annotations
 
 import itertools
 import math
+import struct
+import time
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
+from formation_ctrl.core.controller_core import Command, ErrorSample
 from formation_ctrl.core.errors import FormationError, ParameterError
-from formation_ctrl.ros.controller_node import ControllerNode
+from formation_ctrl.core.trajectory import DesiredState
+from formation_ctrl.ros.controller_node import TWIST_CHECK_STEPS, ControllerNode, tracking_error_of
 
 from .conftest import CONFIG
 
@@ -114,3 +120,101 @@ def test_a_status_period_is_turned_into_whole_steps(context):
         every[period] = node.status_every
         node.destroy_node()
     assert every == {-1.0: 0, 0.0: 1, 0.05: 10, 0.0012: 1}
+
+
+class Capture:
+    """Stands in for a publisher: keeps what is published; ``matched`` subscriptions."""
+
+    def __init__(self, matched: int = 0) -> None:
+        self.data: list[bytes] = []
+        self.matched = matched
+
+    def publish(self, data: bytes) -> None:
+        self.data.append(data)
+
+    def get_subscription_count(self) -> int:
+        return self.matched
+
+
+def feed_step_zero(node: ControllerNode) -> tuple[Capture, Capture, Capture]:
+    """Robot 2's inputs of step 0 (reference, odometry, both neighbours' errors) as bytes, the
+    way the other nodes send them; what it published."""
+    from rclpy.serialization import serialize_message
+
+    from formation_ctrl.core.scenario import load_scenario
+    from formation_ctrl.ros import wire
+    from formation_ctrl.ros.convert import reference_to_msg, tracking_error_msg
+
+    scenario = load_scenario(SCENARIO)
+    errors, commands, twists = Capture(), Capture(), Capture(matched=1)
+    node.error_pub, node.step_cmd_pub = errors, commands  # type: ignore[assignment]
+    if node.twist_pub is not None:
+        node.twist_pub = twists
+    reference = scenario.virtual_centre.reference(0.0)
+    node.reference_callback(serialize_message(reference_to_msg(reference, 0, 0)))
+    x, y, theta = scenario.robot(2).initial_pose
+    node.odom_callback(
+        wire.OdometryWriter('world', 'robot2/base_link').encode(0, x, y, theta, 0, 0)
+    )
+    for j in (1, 3):
+        error = tracking_error_msg(j, 0, 0, np.array((0.1 * j, -0.2)), 0.0)
+        node.neighbour_callback(serialize_message(error))
+    return errors, commands, twists
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_a_command_carries_steady_clock_stamps_in_real_time_only(context, lockstep):
+    from rclpy.serialization import deserialize_message
+
+    from formation_msgs.msg import StepCommand, TrackingError
+
+    node = controller(context, '/robot2', ('lockstep', lockstep))
+    before = time.monotonic_ns()
+    errors, commands, twists = feed_step_zero(node)
+    after = time.monotonic_ns()
+    assert len(errors.data) == 1 and len(commands.data) == 1
+    error = deserialize_message(errors.data[0], TrackingError)
+    command = deserialize_message(commands.data[0], StepCommand)
+    assert (error.robot_id, error.step, command.robot_id, command.step) == (2, 0, 2, 0)
+    assert command.header.frame_id == 'robot2/base_link' and error.header.frame_id == 'world'
+    if lockstep:
+        assert (command.error_sent_ns, command.sent_ns) == (0, 0)
+        assert twists.data == []
+    else:
+        assert before <= command.error_sent_ns <= command.sent_ns <= after
+        assert len(twists.data) == 1
+    node.destroy_node()
+
+
+def test_the_twist_goes_out_only_while_someone_subscribes_to_cmd_vel(context):
+    node = controller(context, '/robot2')
+    twists = Capture(matched=0)
+    node.twist_pub = twists
+    node.step_cmd_pub = Capture()  # type: ignore[assignment]
+    desired = DesiredState(np.zeros(2), np.zeros(2), np.zeros(2), 0.0, 0.0, 0.0)
+    sample = ErrorSample(1, 0.005, np.zeros(3), desired, np.zeros(2), 0.0)
+    command = Command(0.5, 0.1, 0.5, 0.1, np.zeros(2), 0.0, (), False)
+
+    def commands(count: int) -> None:
+        for _ in range(count):
+            node.steps_computed += 1
+            node._publish_command(sample, command)
+
+    commands(TWIST_CHECK_STEPS)  # checked at the first command: nobody listens
+    assert twists.data == []
+    twists.matched = 1
+    commands(TWIST_CHECK_STEPS)  # found at the next check, then sent with every command
+    assert len(twists.data) == TWIST_CHECK_STEPS
+    twists.matched = 0
+    commands(2 * TWIST_CHECK_STEPS)
+    assert len(twists.data) == TWIST_CHECK_STEPS
+    node.destroy_node()
+
+
+def test_inputs_that_are_not_little_endian_xcdr1_are_read_through_rclpy():
+    """A big-endian TrackingError (a publisher on a big-endian host) is not what
+    formation_ctrl.ros.wire reads; the node falls back to rclpy's deserialization."""
+    data = b'\x00\x00\x00\x00' + struct.pack(
+        '>iII6s2xIQddd', 3, 4, 6, b'world\x00', 2, 7, 0.5, -0.25, 0.125
+    )
+    assert tracking_error_of(data) == (2, 7, 3_000_000_004, 0.5, -0.25)

@@ -1,22 +1,30 @@
-"""The distributed stack as separate processes: graph, perturbations, bad requests, perturb.sh.
+"""The distributed stack as separate processes: graph, perturbations, bad requests, perturb.sh,
+real time.
 
 Perturbation tests run in lockstep so that the expectation is exact: a displacement the
 simulator applied to the state of step k must give the same run as the reference simulator
-with that displacement scheduled at t_k.
+with that displacement scheduled at t_k. Real-time tests check behaviour that holds whatever
+the load (every step holds a fresh or an older command as the policy says, the summary counts
+exactly those, a run without misses is the reference); whether real time keeps up and
+converges under load is measured by benchmarks/stack_bench.py (docs/benchmarks.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import signal
 import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import Perturbation, load_scenario
+from formation_ctrl.ros.convert import stamp_ns
+from formation_msgs.msg import StepCommand
 from formation_msgs.srv import Perturb
 
 from .conftest import CONFIG, ROOT, SCRIPTS
@@ -143,31 +151,145 @@ def test_a_bad_perturbation_request_is_rejected_and_changes_nothing(
         assert np.max(np.abs(poses - reference.poses[:, :, col])) < TOLERANCE
 
 
-def test_the_real_time_mode_converges_close_to_the_sampled_reference(stack, probe):
-    """Real time, IV-A connected, the paper's 200 Hz.
+HOG = 'import time\nend = time.monotonic() + 600\nwhile time.monotonic() < end: pass\n'
 
-    Tolerance: with no deadline miss the real-time run is the sampled-data reference exactly
-    (fixed sim steps, same law); a miss holds a robot's previous command one step longer,
-    which during the first second (speeds of hundreds of m/s) moves it by metres. So the
-    check is the theorem's claim, not a pose-by-pose match: after the transient the errors
-    converge like the reference's, to below 1 cm, and stay within 2 cm of the reference's
-    errors for the last 5 s.
-    """
+
+def real_time_run(
+    stack, probe, tmp_path, duration, *, hog, sim_params=(), controller_params=(), rate=None
+):
+    """A real-time run of IV-A connected (no scheduled perturbation within ``duration``), its
+    odometry and step commands as the probe saw them, and the simulator's summary."""
     path = CONFIG / 'paper_tracking_connected.yaml'
-    scenario = dataclasses.replace(load_scenario(path), perturbations=())
-    duration = 20.0
+    scenario = load_scenario(path)
+    if hog:
+        stack.start('hog', [sys.executable, '-c', HOG])
     recorder = StackRecorder(probe, scenario.robot_ids, lockstep=False)
-    start_stack(stack, path, scenario, lockstep=False, duration=duration)
-    assert run_to_end(stack, probe, 120, recorder, None) == 0, stack.logs()
+    commands = {
+        i: probe.collect(StepCommand, f'/robot{i}/step_cmd', depth=100_000, transient_local=True)
+        for i in scenario.robot_ids
+    }
+    summary_path = tmp_path / 'summary.json'
+    start_stack(
+        stack,
+        path,
+        scenario,
+        lockstep=False,
+        duration=duration,
+        rate=rate,
+        sim_params=(f'summary:={summary_path}', *sim_params),
+        controller_params=controller_params,
+    )
+    steps = final_step_of(duration, scenario.period_ns)
+    # A controller may skip an odometry in real time (it keeps the newest only), so its
+    # errors are not waited for: only every odometry.
+    code = run_to_end(stack, probe, 120 + 10 * duration, recorder, None)
+    probe.wait_for(
+        lambda: all(len(recorder.raw[f'/robot{i}/odom']) > steps for i in scenario.robot_ids),
+        10,
+        f'{steps + 1} odometry messages per robot',
+    )
+    if hog:
+        stack.signal('hog', signal.SIGKILL)
+    assert code == 0, stack.logs()
+    summary = json.loads(summary_path.read_text())
+    return scenario, recorder, commands, summary
+
+
+def final_step_of(duration: float, period_ns: int) -> int:
+    return math.ceil(round(duration * 1e9) / period_ns)
+
+
+def held_steps(recorder: StackRecorder, commands: dict, robot: int, steps: int) -> list[int]:
+    """For each step k < ``steps``: the control step of the command robot ``robot`` held from
+    step k to k + 1 (the twist of its odometry of step k + 1 is that command)."""
+    by_value = {(c.v, c.omega): c.step for c in commands[robot]}
+    odom = recorder.messages(f'/robot{robot}/odom')
+    assert [stamp_ns(m.header.stamp) for m in odom[: steps + 1]] == [
+        k * 5_000_000 for k in range(steps + 1)
+    ]
+    held = []
+    for k in range(steps):
+        twist = odom[k + 1].twist.twist
+        key = (twist.linear.x, twist.angular.z)
+        assert key in by_value, f'robot {robot}, step {k}: {key} is no command it sent'
+        held.append(by_value[key])
+    return held
+
+
+@pytest.mark.parametrize('hog', [False, True], ids=['alone', 'beside a CPU hog'])
+def test_a_real_time_run_holds_fresh_or_older_commands_and_reports_it_exactly(
+    stack, probe, tmp_path, hog
+):
+    """Whatever the load: every step holds the robot's command for that step (fresh) or an
+    older one it sent (a deadline miss; zero-order hold: never an older one than the step
+    before held), the misses the summary counts are exactly those steps, and the pacing and
+    latency figures are consistent."""
+    duration = 3.0
+    scenario, recorder, commands, summary = real_time_run(
+        stack, probe, tmp_path, duration, hog=hog
+    )
+    steps = final_step_of(duration, scenario.period_ns)
+    assert summary['steps'] == steps and summary['robot_steps'] == steps * 3
+    assert summary['stopped_robots'] == []
+    misses = 0
+    for i in scenario.robot_ids:
+        held = held_steps(recorder, commands, i, steps)
+        assert all(s <= k for k, s in enumerate(held)), f'robot {i} held a future command'
+        assert held == sorted(held), f'robot {i} went back to an older command'
+        misses += sum(s != k for k, s in enumerate(held))
+    assert summary['deadline_misses'] == misses
+    assert summary['deadline_miss_rate'] == pytest.approx(misses / (steps * 3), rel=1e-12)
+    for key in ('period_ms', 'tick_lateness_ms', 'step_delay_ms'):
+        spread = summary[key]
+        assert 0 <= spread['p50'] <= spread['p99'] <= spread['max'], key
+    hops = summary['hop_latency_ms']
+    # The commands the simulator took before its last step (a controller that skipped an
+    # odometry sent none for it; on a busy machine some are still queued at the end), every
+    # one stamped on the simulator's clock.
+    sent = sum(1 for i in scenario.robot_ids for c in commands[i] if c.step < steps)
+    assert 0 < hops['commands'] <= sent and hops['split'] == hops['commands']
+    parts = [hops[h]['mean'] for h in ('odom_to_error', 'error_to_command', 'command_to_sim')]
+    assert sum(parts) == pytest.approx(hops['round_trip']['mean'], rel=1e-9)
+    log = stack.log('sim')
+    assert f'deadline misses {misses} of {steps * 3} robot steps' in log
+    assert 'hop latency p50/p99 [ms]: odometry -> error' in log
+
+
+def test_a_slow_real_time_run_equals_the_sampled_reference_up_to_its_first_miss(
+    stack, probe, tmp_path
+):
+    """At a fifth of real time, with a deadline of 90 % of a step and controllers that wait for
+    their neighbours' errors of the same step, a run without deadline misses is the
+    sampled-data reference exactly (the same arcs, the same law, the same data): the poses
+    equal the reference's up to the first step that held an old command (the whole run on a
+    machine with spare cores; a busy one may stall a process for longer than a step)."""
+    duration = 2.0
+    scenario, recorder, commands, summary = real_time_run(
+        stack,
+        probe,
+        tmp_path,
+        duration,
+        hog=False,
+        rate=0.2,
+        sim_params=('deadline:=0.9',),
+        controller_params=('wait_for_neighbours:=true',),
+    )
+    steps = final_step_of(duration, scenario.period_ns)
+    first_miss = steps
+    for i in scenario.robot_ids:
+        held = held_steps(recorder, commands, i, steps)
+        first_miss = min([first_miss, *(k for k, s in enumerate(held) if s != k)])
+    assert (first_miss == steps) == (summary['deadline_misses'] == 0)
     reference = simulate_sampled(scenario, t_end=duration)
     for col, i in enumerate(scenario.robot_ids):
-        steps, errors = recorder.errors(i)
-        t = steps * scenario.period_ns * 1e-9
-        late = t > duration - 5.0
-        ref_errors = reference.errors[steps[late], :, col]
-        assert np.max(np.linalg.norm(errors[late], axis=1)) < 0.01, f'robot {i}'
-        assert np.max(np.abs(errors[late] - ref_errors)) < 0.02, f'robot {i}'
-    assert 'deadline misses' in stack.log('sim')
+        _, poses = recorder.poses(i)
+        deviation = np.max(
+            np.abs(poses[: first_miss + 1] - reference.poses[: first_miss + 1, :, col])
+        )
+        assert deviation < TOLERANCE, (
+            f'robot {i}: {deviation:.3g} before step {first_miss} '
+            f'({summary["deadline_misses"]} misses)'
+        )
 
 
 def run_script(args, env, timeout=180, **kwargs) -> subprocess.CompletedProcess:

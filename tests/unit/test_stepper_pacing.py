@@ -12,7 +12,7 @@ import random
 import pytest
 
 from unicycle_sim.pacing import HOPS, HopLog, HopStats, PeriodStats, Schedule
-from unicycle_sim.stepper import RealTimeStepper, Step
+from unicycle_sim.stepper import CATCH_UP, RealTimeStepper, Step
 
 MS = 1_000_000
 PERIOD = 5 * MS
@@ -85,7 +85,7 @@ def test_the_schedule_starts_with_the_first_commands_of_every_robot() -> None:
 
 
 def test_jittered_wake_ups_never_shift_the_schedule() -> None:
-    """Each step is ticked late by a random 0-3 ms; the next step stays due on the grid."""
+    """Each step is ticked late by a random 0-2.5 ms; the next step stays due on the grid."""
     rng = random.Random(7)
     s = started(start=1_000)
     jitters = []
@@ -93,7 +93,7 @@ def test_jittered_wake_ups_never_shift_the_schedule() -> None:
         due = 1_000 + k * PERIOD
         assert s.next_wake() == due
         both_command(s, due - MS)
-        jitter = rng.randrange(3 * MS)
+        jitter = rng.randrange(PERIOD // 2)
         jitters.append(jitter)
         step = s.wake(due + jitter)
         assert step is not None and step.k == k
@@ -121,21 +121,29 @@ def test_a_due_step_waiting_for_a_command_wakes_at_its_deadline_counted_from_the
     assert s.next_wake() == 3 * PERIOD  # back on the grid
 
 
-def test_a_stalled_run_catches_up_step_by_step_as_commands_come_back() -> None:
-    """Step 1 ticked 21 ms late: steps 2-5, due meanwhile, are each ticked at once and wait only
-    for their commands; then the steps are back on the grid, and none was skipped."""
+def test_a_stalled_run_catches_up_at_twice_the_pace_and_skips_no_step() -> None:
+    """Step 1 is ticked 21 ms late; the steps due meanwhile are ticked every half step (2.5
+    ms, CATCH_UP = 2), the controllers answering each step 1 ms after it is taken, until the
+    run is back on the schedule (step 10 at 50 ms)."""
+    assert CATCH_UP == 2.0
     s = started()
     both_command(s, MS)
-    now = PERIOD + 21 * MS  # step 1 is ticked 21 ms late
-    taken = [s.wake(now)]
-    while s.next_wake() is not None and s.next_wake() <= now:  # type: ignore[operator]
-        assert s.wake(now) is None  # due at once: ticked, waits for the fresh commands
-        now += MS // 2  # ... which come back half a millisecond later
-        taken.append(both_command(s, now))
-    assert [step.k for step in taken if step is not None] == list(range(1, len(taken) + 1))
-    assert len(taken) == 5 and s.misses == 0
-    assert s.next_wake() == 6 * PERIOD and now < 6 * PERIOD
-    assert s.lags[0] == 21 * MS and s.lags == sorted(s.lags, reverse=True)
+    taken_at = PERIOD + 21 * MS
+    taken = [s.wake(taken_at)]
+    ticks = [taken_at]
+    while s.k < 10:
+        now = s.next_wake()
+        assert now is not None
+        both_command(s, taken_at + MS)  # the answer to the step just taken
+        step = s.wake(max(now, taken_at + MS))
+        assert step is not None
+        taken_at = max(now, taken_at + MS)
+        ticks.append(now)
+        taken.append(step)
+    assert [step.k for step in taken if step is not None] == list(range(1, 11))
+    assert ticks == [26 * MS + g * 2_500_000 for g in range(9)] + [50 * MS]
+    assert s.misses == 0 and s.lateness == [21 * MS] + [0] * 9
+    assert s.lags == [(21 - 2.5 * g) * MS for g in range(9)] + [0]
 
 
 def test_a_run_at_twice_real_time_is_due_every_half_period() -> None:

@@ -254,6 +254,10 @@ class CommandOutcome:
     report: bool = False
 
 
+#: Real time: steps behind the schedule are ticked at up to this many times the pace.
+CATCH_UP = 2.0
+
+
 class RealTimeStepper:
     """Held and fresh commands, deadlines, cmd_timeout stops and deadline misses.
 
@@ -269,9 +273,12 @@ class RealTimeStepper:
     Pacing: once every robot has commanded (``ticking``), step k is due at
     ``schedule.due(k)``, ``step_ns / real_time_factor`` of wall time apart from the first
     one's; :meth:`wake` ticks a due step (recording how late it woke in ``lateness``) or takes
-    a waiting one at its deadline, :meth:`next_wake` says when to call it next. A step that
-    is late (a stall, a slow loop) is due at once, so the steps catch up instead of drifting;
-    ``lags`` records for every step taken how long after its due time it was taken.
+    a waiting one at its deadline, :meth:`next_wake` says when to call it next. Steps that
+    fell behind the schedule (a stall) catch up instead of drifting, at up to
+    :data:`CATCH_UP` times the pace: a step is never ticked sooner than a wall step /
+    CATCH_UP after the previous tick, which leaves every command at least that plus the
+    deadline to come back. ``lags`` records for every step taken how long after its
+    ``schedule`` time it was taken.
     """
 
     def __init__(
@@ -288,6 +295,8 @@ class RealTimeStepper:
         self._column = {rid: col for col, rid in enumerate(self.ids)}
         self.step_ns = int(step_ns)
         self.real_time_factor = float(real_time_factor)
+        #: The shortest wall time [ns] between two ticks (catching up).
+        self.min_gap_ns = int(self.step_ns / self.real_time_factor / CATCH_UP)
         self.period_ns = int(period_ns)
         self.deadline_ns = int(deadline_ns)
         self.cmd_timeout_ns = int(cmd_timeout_ns)
@@ -309,7 +318,8 @@ class RealTimeStepper:
         self.schedule: Schedule | None = None
         #: How late [wall ns] each due step was ticked (wake-up latency and work before it).
         self.lateness: list[int] = []
-        #: How long after its due time [wall ns] each step was taken (lateness + waiting).
+        #: How long after its schedule time [wall ns] each step was taken (lateness, waiting
+        #: for commands, and how far the run was behind).
         self.lags: list[int] = []
         self._reported: set[int] = set()
 
@@ -376,19 +386,25 @@ class RealTimeStepper:
         time of the next step; None before the schedule starts."""
         if self.deadline_at is not None:
             return self.deadline_at
+        return self._next_due()
+
+    def _next_due(self) -> int | None:
+        """When the next step is due: on the schedule, or, catching up, a minimal gap after
+        the last tick."""
         if self.schedule is None:
             return None
-        return self.schedule.due(self.k + 1)
+        due = self.schedule.due(self.k + 1)
+        if self.ticks:
+            due = max(due, self.ticks[-1] + self.min_gap_ns)
+        return due
 
     def wake(self, now: int) -> Step | None:
         """The node's timer fired at ``now``: the step to take now, if any (a due step whose
         commands are all in, or a waiting one whose deadline has passed)."""
         if self.deadline_at is not None:
             return self.deadline(now)
-        if self.schedule is None:
-            return None
-        due = self.schedule.due(self.k + 1)
-        if now < due:
+        due = self._next_due()
+        if due is None or now < due:
             return None
         self.lateness.append(int(now) - due)
         return self.tick(now)
