@@ -149,7 +149,7 @@ def feed_step_zero(node: ControllerNode) -> tuple[Capture, Capture, Capture]:
     errors, commands, twists = Capture(), Capture(), Capture(matched=1)
     node.error_pub, node.step_cmd_pub = errors, commands  # type: ignore[assignment]
     if node.twist_pub is not None:
-        node.twist_pub = twists
+        node.twist_pub = twists  # type: ignore[assignment]
     reference = scenario.virtual_centre.reference(0.0)
     node.reference_callback(serialize_message(reference_to_msg(reference, 0, 0)))
     x, y, theta = scenario.robot(2).initial_pose
@@ -190,7 +190,7 @@ def test_the_twist_goes_out_only_while_someone_subscribes_to_cmd_vel(context):
     node = controller(context, '/robot2')
     twists = Capture(matched=0)
     node.twist_pub = twists
-    node.step_cmd_pub = Capture()  # type: ignore[assignment]
+    node.step_cmd_pub = Capture()
     desired = DesiredState(np.zeros(2), np.zeros(2), np.zeros(2), 0.0, 0.0, 0.0)
     sample = ErrorSample(1, 0.005, np.zeros(3), desired, np.zeros(2), 0.0)
     command = Command(0.5, 0.1, 0.5, 0.1, np.zeros(2), 0.0, (), False)
