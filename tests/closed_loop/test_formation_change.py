@@ -58,7 +58,7 @@ def test_the_change_shows_as_a_jump_of_the_error_and_nowhere_else() -> None:
 
 def test_no_limit_is_reached_and_v_never_rises_between_the_changes() -> None:
     run = _run()
-    assert not run.saturated.any()
+    assert run.saturated is not None and not run.saturated.any()
     verdict = compute_verdict(from_run_result(run, paper(NAME)), **verdict_inputs(run))
     assert verdict.changes == (20.0, 40.0)
     assert verdict.v_monotone, verdict.v_rises

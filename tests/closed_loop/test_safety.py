@@ -89,7 +89,7 @@ def test_with_the_filter_the_formation_still_converges_within_the_limits() -> No
     sc = paper(NAME)
     run = _run(True)
     assert settling_time(run.t, max_tracking_error(run), 0.01) is not None
-    assert not run.saturated.any()
+    assert run.saturated is not None and not run.saturated.any()
     for col, r in enumerate(sc.robots):
         assert np.all(np.abs(run.inputs[:, 0, col]) <= r.limits.v_max)
         assert np.all(np.abs(run.inputs[:, 1, col]) <= r.limits.omega_max)
@@ -101,6 +101,7 @@ def test_the_verdict_reports_the_filter_and_no_violation() -> None:
     assert verdict.safety is not None
     assert verdict.safety.min_distance == 0.3 and verdict.safety.violations == ()
     assert verdict.safety.fallback_count == 0
+    assert run.filtered is not None
     assert sum(f.saturated for f in verdict.safety.filtered) == int(run.filtered.sum())
     assert not verdict.proximity.collisions
     assert '## Safety filter' in verdict.to_markdown()

@@ -220,7 +220,7 @@ def test_a_lockstep_loop_of_controllers_equals_the_reference_through_the_changes
         t = step_time(k, sc.period_ns)
         ref = sc.virtual_centre.reference(t)
         samples = {
-            rid: controllers[rid].observe(k, t, *q[:, col], ref, t)
+            rid: controllers[rid].observe(k, t, q[0, col], q[1, col], q[2, col], ref, t)
             for col, rid in enumerate(sc.robot_ids)
         }
         for rid, buffer in buffers.items():
@@ -398,7 +398,8 @@ def test_a_controller_takes_a_new_schedule_but_not_one_that_rewrites_its_past() 
     sc = _changing()
     controller = RobotController(ControllerConfig.from_scenario(sc, 1))
     ref = sc.virtual_centre.reference(0.0)
-    sample = controller.observe(0, 0.0, *sc.robots[0].initial_pose, ref, 0.0)
+    x, y, yaw = sc.robots[0].initial_pose
+    sample = controller.observe(0, 0.0, x, y, yaw, ref, 0.0)
     controller.command(sample, {2: np.zeros(2)})
     later = request_change(schedule_of(sc), {'gains': {1: {'c_theta': 0.9}}}, 10).schedule
     controller.reschedule(later)

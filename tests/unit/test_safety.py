@@ -311,6 +311,7 @@ def test_robots_starting_inside_the_barrier_and_a_short_radius_are_warned_about(
 def test_the_controller_filters_against_the_sensed_poses_as_the_reference_does() -> None:
     data = paper_mapping('crossing_paths')
     sc = parse_scenario(data, 'crossing_paths.yaml')
+    assert sc.safety is not None
     k = 60
     t = step_time(k, sc.period_ns)
     rng = np.random.default_rng(3)
@@ -324,7 +325,8 @@ def test_the_controller_filters_against_the_sensed_poses_as_the_reference_does()
     controllers = {}
     for col, rid in enumerate(sc.robot_ids):
         controllers[rid] = RobotController(ControllerConfig.from_scenario(sc, rid))
-        samples[rid] = controllers[rid].observe(k, t, *poses[:, col], ref, t)
+        x, y, yaw = poses[:, col]
+        samples[rid] = controllers[rid].observe(k, t, x, y, yaw, ref, t)
     for col, rid in enumerate(sc.robot_ids):
         heard = {j: samples[j].e for j in controllers[rid].config.neighbours}
         others = [(j, samples[j].pose) for j in sc.robot_ids if j != rid]

@@ -14,7 +14,9 @@ Everything here runs the reference simulators (no ROS) and writes Markdown secti
 * in ``docs/beyond-the-paper.md`` (between the same markers): the clipped paper law against the
   bounded law under the same robot limits (Kobuki-class IV-A and IV-B, TurtleBot3-Burger-class
   hexagon): convergence times to 1 cm and 1 mm, saturation share per robot, V monotone or
-  where it rose (:mod:`formation_ctrl.analysis.verdict`), figures in ``docs/figures/beyond/``.
+  where it rose (:mod:`formation_ctrl.analysis.verdict`), figures in ``docs/figures/beyond/``;
+  then the safety filter on four robots whose paths cross (with and without it, sampled and in
+  continuous time) and the formation changes of ``config/formation_change.yaml``.
 
 Progress lines with a time-left estimate go to stderr
 (:class:`~formation_ctrl.core.progress.Progress`).
@@ -38,16 +40,25 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from formation_ctrl.analysis.metrics import compute_metrics, coordination_signal  # noqa: E402
 from formation_ctrl.analysis.run_data import RunData, from_run_result  # noqa: E402
-from formation_ctrl.analysis.verdict import Verdict, compute_verdict  # noqa: E402
+from formation_ctrl.analysis.verdict import (  # noqa: E402
+    COLLISION_DISTANCE as COLLISION,
+)
+from formation_ctrl.analysis.verdict import Verdict, compute_verdict, verdict_inputs  # noqa: E402
 from formation_ctrl.core.paths import repository_root  # noqa: E402
 from formation_ctrl.core.progress import Progress  # noqa: E402
 from formation_ctrl.core.reference import (  # noqa: E402
     RunResult,
+    max_tracking_error,
     settling_time,
     simulate_continuous,
     simulate_sampled,
 )
-from formation_ctrl.core.scenario import Scenario, load_scenario, parse_scenario  # noqa: E402
+from formation_ctrl.core.scenario import (  # noqa: E402
+    Scenario,
+    load_scenario,
+    parse_scenario,
+    schedule_of,
+)
 from formation_ctrl.core.timebase import step_time  # noqa: E402
 
 __all__ = [
@@ -622,6 +633,238 @@ def limits_section(runner: Runner, figures: Path, base: Path) -> list[str]:
     return lines
 
 
+# --- the safety filter and formation changes ------------------------------------------------
+
+
+def _reference(
+    scenario: Scenario,
+    label: str,
+    *,
+    continuous: bool = False,
+    safety_distance: float | None = None,
+) -> tuple[RunResult, Verdict]:
+    """A reference run with progress lines, and its verdict (safety and changes included;
+    ``safety_distance`` counts the episodes below it in a run without the filter)."""
+    mode = 'continuous' if continuous else 'sampled'
+    progress = Progress(f'reproduce: {label} ({mode})', scenario.duration, 's')
+    progress.update(0.0)
+    if continuous:
+        result = simulate_continuous(
+            scenario, output_period_ns=CONTINUOUS_OUTPUT_NS, progress=progress.update
+        )
+    else:
+        result = simulate_sampled(scenario, progress=progress.update)
+    progress.finish()
+    run = from_run_result(result, scenario, f'reference simulator ({mode}): {label}')
+    extras = verdict_inputs(result)
+    if safety_distance is not None:
+        extras['safety_distance'] = safety_distance
+    return result, compute_verdict(run, **extras)
+
+
+def _pair_distances(result: RunResult) -> np.ndarray:
+    xy = result.poses[:, :2, :]
+    iu, ju = np.triu_indices(xy.shape[2], 1)
+    return np.asarray(np.hypot(xy[:, 0, iu] - xy[:, 0, ju], xy[:, 1, iu] - xy[:, 1, ju]))
+
+
+def _in_centre_frame(result: RunResult, scenario: Scenario) -> np.ndarray:
+    """Robot positions ``(K, 2, N)`` [m] in the virtual centre's frame."""
+    out = np.empty((result.t.size, 2, result.robot_ids.size))
+    for k, t in enumerate(result.t):
+        ref = scenario.virtual_centre.reference(float(t))
+        c, s = np.cos(ref.theta), np.sin(ref.theta)
+        d = result.poses[k, :2, :] - ref.position[:, None]
+        out[k] = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+    return out
+
+
+def _crossing_figure(
+    runs: Sequence[tuple[str, RunResult]], scenario: Scenario, min_distance: float, path: Path
+) -> Path:
+    fig = Figure(figsize=(11.0, 4.2), layout='constrained')
+    axes = fig.subplots(1, 3, gridspec_kw={'width_ratios': [1.0, 1.0, 1.3]})
+    frames = [_in_centre_frame(result, scenario) for _, result in runs[:2]]
+    extent = 1.05 * max(float(np.max(np.abs(xy))) for xy in frames)
+    for ax, (label, result), xy in zip(axes[:2], runs[:2], frames, strict=True):
+        for col, rid in enumerate(result.robot_ids):
+            ax.plot(
+                xy[:, 0, col], xy[:, 1, col], color=f'C{col}', linewidth=0.9, label=f'robot {rid}'
+            )
+            ax.plot(*xy[0, :, col], 'o', color=f'C{col}', markersize=4)
+        k = int(np.argmin(_pair_distances(result).min(axis=1)))
+        for col in range(result.robot_ids.size):
+            ax.plot(*xy[k, :, col], 's', color=f'C{col}', markersize=5)
+        ax.set_xlim(-extent, extent)
+        ax.set_ylim(-extent, extent)
+        ax.set_aspect('equal')
+        ax.grid(True, linewidth=0.3)
+        ax.set_xlabel('x in the centre frame [m]')
+        ax.set_title(f'{label}\n(dots: start; squares: closest approach)', fontsize='medium')
+    axes[0].set_ylabel('y in the centre frame [m]')
+    axes[0].legend(fontsize='small', loc='lower right')
+    ax = axes[2]
+    for n, (label, result) in enumerate(runs):
+        ax.plot(
+            result.t,
+            _pair_distances(result).min(axis=1),
+            color=f'C{n}',
+            linewidth=1.0,
+            label=label,
+        )
+    ax.axhline(min_distance, color='0.3', linestyle='--', linewidth=0.8, label='min_distance')
+    ax.axhline(COLLISION, color='C3', linestyle=':', linewidth=0.8, label='contact (0.1 m)')
+    ax.set_xlim(0.0, 20.0)
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel('closest pair distance [m]')
+    ax.grid(True, linewidth=0.3)
+    ax.legend(fontsize='small')
+    fig.savefig(path, dpi=150)
+    return path
+
+
+def safety_section(figures: Path, base: Path) -> list[str]:
+    """Four robots whose paths cross, with and without the safety filter."""
+    sc = load_scenario(CONFIG / 'crossing_paths.yaml')
+    assert sc.safety is not None
+    data = _mapping('crossing_paths')
+    del data['safety']
+    bare = parse_scenario(data, 'crossing_paths without the safety filter')
+    variants = [
+        (
+            'without the filter, 20 Hz',
+            *_reference(
+                bare, 'crossing_paths without the filter', safety_distance=sc.safety.min_distance
+            ),
+        ),
+        ('with the filter, 20 Hz', *_reference(sc, 'crossing_paths')),
+        ('with the filter, continuous time', *_reference(sc, 'crossing_paths', continuous=True)),
+    ]
+    lines = [
+        f'Four robots (`config/crossing_paths.yaml`: bounded law, Kobuki-class limits, '
+        f'{sc.control_rate:g} Hz) start on the arms of a cross around the virtual centre, each '
+        'with its formation slot on the opposite arm, so that all four paths cross in the '
+        f'middle. Safety filter: min_distance {sc.safety.min_distance:g} m, look-ahead '
+        f'{sc.safety.look_ahead:g} m, gamma {sc.safety.gamma:g} 1/s, sensing radius '
+        f'{sc.safety.sensing_radius:g} m (the binding radius of these limits is '
+        f'{sc.safety.binding_radius(sc.robots[0].limits):.3g} m). Contact: closer than '
+        f"{COLLISION:g} m (the simulator's contact distance).",
+        '',
+        '| variant | closest approach | contacts (< 0.1 m) | below min_distance | steps filtered '
+        '| fallback stops | error < 1 cm from | final error |',
+        '|---|---|---|---|---|---|---|---|',
+    ]
+    for label, result, verdict in variants:
+        p = verdict.proximity
+        assert p.pair is not None and p.t is not None and p.min_distance is not None
+        assert verdict.safety is not None
+        below = f'{len(verdict.safety.violations)} episode(s)'
+        filtered = 'n/a' if result.filtered is None else str(int(result.filtered.sum()))
+        stops = 'n/a' if result.fallback is None else str(int(result.fallback.sum()))
+        lines.append(
+            f'| {label} | {p.min_distance:.3g} m (robots {p.pair[0]}-{p.pair[1]}, t = '
+            f'{p.t:.2f} s) | {len(p.collisions)} episode(s) | {below} | {filtered} | {stops} | '
+            f'{_t(verdict.tracking.t_1cm)} | {_g(verdict.tracking.final, "m")} |'
+        )
+    path = _crossing_figure(
+        [(label, result) for label, result, _ in variants],
+        sc,
+        sc.safety.min_distance,
+        figures / 'crossing_paths.png',
+    )
+    lines += ['', f'![crossing_paths]({_rel(path, base)})']
+    return lines
+
+
+def _changes_figure(result: RunResult, path: Path) -> Path:
+    fig = Figure(figsize=(9.0, 6.4), layout='constrained')
+    axes = fig.subplots(2, 1, gridspec_kw={'height_ratios': [1.0, 1.3]})
+    ax = axes[0]
+    changes = () if result.change_times is None else tuple(result.change_times)
+    marks = [int(np.searchsorted(result.t, c - 1e-9)) for c in changes]
+    for col, rid in enumerate(result.robot_ids):
+        ax.plot(
+            result.poses[:, 0, col],
+            result.poses[:, 1, col],
+            color=f'C{col}',
+            linewidth=0.9,
+            label=f'robot {rid}',
+        )
+    for k in [*marks, result.t.size - 1]:
+        xy = result.poses[k, :2, :]
+        ring = np.concatenate([xy, xy[:, :1]], axis=1)
+        ax.plot(ring[0], ring[1], color='0.4', linewidth=0.7)
+        ax.annotate(
+            f't = {result.t[k]:.0f} s',
+            xy[:, 0],
+            fontsize='x-small',
+            xytext=(0, 8),
+            textcoords='offset points',
+        )
+    ax.set_ylim(-1.3, 1.5)
+    ax.grid(True, linewidth=0.3)
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.legend(fontsize='small', loc='upper left', ncol=3)
+    ax.set_title(
+        'paths (axes not to scale); grey: the robots at each change and at the end',
+        fontsize='medium',
+    )
+    ax = axes[1]
+    ax.semilogy(result.t, np.maximum(max_tracking_error(result), 1e-9), color='C0', linewidth=1.0)
+    for c in changes:
+        ax.axvline(c, color='0.3', linestyle='--', linewidth=0.8)
+    ax.axhline(CM, color='0.6', linestyle=':', linewidth=0.8)
+    ax.axhline(MM, color='0.6', linestyle=':', linewidth=0.8)
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel(r'$\max_i|e_i|$ [m]')
+    ax.grid(True, linewidth=0.3)
+    ax.set_title('tracking error; dashed: the changes', fontsize='medium')
+    fig.savefig(path, dpi=150)
+    return path
+
+
+def changes_section(figures: Path, base: Path) -> list[str]:
+    """The formation changes of config/formation_change.yaml."""
+    sc = load_scenario(CONFIG / 'formation_change.yaml')
+    schedule = schedule_of(sc)
+    result, verdict = _reference(sc, sc.name)
+    error = max_tracking_error(result)
+    ends = [*schedule.change_times, float(result.t[-1]) + 1.0]
+    starts = [0.0, *schedule.change_times]
+    lines = [
+        f'`config/formation_change.yaml` ({len(sc.robots)} robots, bounded law, Kobuki-class '
+        f'limits, {sc.control_rate:g} Hz): a triangle on the path graph 1-2-3; at t = 20 s a '
+        'line abreast and the edge 1-3 added (a ring); at t = 40 s robot 2 tracks more stiffly '
+        'and the edge 1-2 is cut. Each change acts from the first control step at or after its '
+        'time (steps ' + ', '.join(map(str, schedule.steps)) + ').',
+        '',
+        '| configuration | from | edges | error < 1 cm / 1 mm after its start | error at its '
+        'end |',
+        '|---|---|---|---|---|',
+    ]
+    for n, cfg in enumerate(schedule.configurations):
+        a, b = starts[n], ends[n]
+        to_cm = settling_time(result.t, error, CM, a, b)
+        to_mm = settling_time(result.t, error, MM, a, b)
+        last = int(np.searchsorted(result.t, b - 1e-9)) - 1
+        edges = ', '.join(f'{e.i}-{e.j}' for e in cfg.edges)
+        name = 'initial' if n == 0 else ', '.join(schedule.structures[n - 1].labels)
+        lines.append(
+            f'| {name} | {a:g} s | {edges} | '
+            f'{_t(None if to_cm is None else to_cm - a)} / '
+            f'{_t(None if to_mm is None else to_mm - a)} | {_g(float(error[last]), "m")} |'
+        )
+    lines += [
+        '',
+        f"V (each configuration's own, the change steps excluded): {_rose(verdict)}; saturated "
+        f'steps: {int(result.saturated.sum()) if result.saturated is not None else 0}.',
+    ]
+    path = _changes_figure(result, figures / 'formation_change.png')
+    lines += ['', f'![formation_change]({_rel(path, base)})']
+    return lines
+
+
 # --- writing -------------------------------------------------------------------------------------
 
 
@@ -657,4 +900,15 @@ def write_extras(
         '[beyond-the-paper.md](beyond-the-paper.md).',
     ]
     splice(results, '\n'.join(paper))
-    splice(beyond, '\n'.join(limits_section(runner, figures / 'beyond', beyond.parent)))
+    folder = figures / 'beyond'
+    sections = [
+        *limits_section(runner, folder, beyond.parent),
+        '### Collision avoidance: four robots whose paths cross',
+        '',
+        *safety_section(folder, beyond.parent),
+        '',
+        '### Formation changes while running',
+        '',
+        *changes_section(folder, beyond.parent),
+    ]
+    splice(beyond, '\n'.join(sections))
