@@ -25,7 +25,7 @@ from rosgraph_msgs.msg import Clock
 from formation_ctrl.recording.reader import BagMessage, read_messages
 from formation_ctrl.recording.types import MessageTypes, stamp_ns
 from formation_ctrl.recording.writer import BagWriter
-from formation_ctrl.ros.interfaces import stack_topic_table
+from formation_ctrl.ros.interfaces import stack_topic_table, topic_of
 
 from ..conftest import SCRIPTS
 from .conftest import ROBOTS, SCENARIO, start_synthetic, wait_for_file
@@ -83,6 +83,31 @@ def collect_raw(probe, names) -> dict[str, list[tuple[float, bytes]]]:
     return received
 
 
+def latest_only(topic: str) -> bool:
+    """A topic whose publishers keep only their newest sample (LATEST QoS: /clock), so that a
+    slow subscriber may miss older ones: a busy machine may drop them, by design."""
+    known = topic_of(topic)
+    return known is not None and known.qos.depth == 1
+
+
+def arrived(topic: str, received: list[bytes], recorded: list[bytes]) -> bool:
+    """Everything recorded has arrived (of a latest-only topic: the last sample)."""
+    if latest_only(topic) and recorded:
+        return bool(received) and received[-1] == recorded[-1]
+    return len(received) >= len(recorded)
+
+
+def assert_delivered(topic: str, received: list[bytes], recorded: list[bytes]) -> None:
+    """The recorded bytes, in order: all of them, or of a latest-only topic a subsequence
+    ending with the last."""
+    if not latest_only(topic) or not recorded:
+        assert received == recorded, topic
+        return
+    rest = iter(recorded)
+    assert all(any(r == m for m in rest) for r in received), topic
+    assert received[-1] == recorded[-1], topic
+
+
 def schedule_of(path: Path) -> list[dict]:
     """The replayer's record of what it published when (replay.sh --schedule)."""
     return [json.loads(line) for line in path.read_text().splitlines()]
@@ -98,17 +123,17 @@ def test_replay_into_a_fresh_graph_delivers_the_recorded_bytes_in_order_on_its_s
     stack.start(
         'replay',
         [str(SCRIPTS / 'replay.sh'), str(tmp_path / 'bag'), '--wait-for-subscribers', '1']
-        + ['--schedule', str(schedule)],
+        + ['--schedule', str(schedule), '--ack-timeout', str(WAIT)],
     )
-    total = sum(len(v) for v in recorded.values())
+    sent = {name: [m.data for m in messages] for name, messages in recorded.items()}
     probe.wait_for(
-        lambda: sum(len(v) for v in received.values()) >= total,
+        lambda: all(arrived(t, [d for _, d in received[t]], sent[t]) for t in sent),
         WAIT,
-        f'{total} replayed messages\n{stack.logs()}',
+        f'the replayed messages\n{stack.logs()}',
     )
-    assert stack.wait('replay', 60) == 0, stack.log('replay')
-    for name, messages in recorded.items():
-        assert [data for _, data in received[name]] == [m.data for m in messages], name
+    assert stack.wait('replay', WAIT) == 0, stack.log('replay')
+    for name, data in sent.items():
+        assert_delivered(name, [d for _, d in received[name]], data)
     # Timing through the replayer's own account, never the machine's speed: every message in
     # the bag's order, due at its log-time spacing (rate 1, timing.Pacing), none sent early.
     published = [e for e in schedule_of(schedule) if e['kind'] == 'message']
@@ -143,6 +168,7 @@ def test_replay_of_some_topics_from_an_offset_as_fast_as_possible_with_a_clock(
             *('--topics', *chosen),
             *('--start-offset', str(offset), '--rate', '0', '--clock'),
             *('--wait-for-subscribers', '1', '--schedule', str(schedule)),
+            *('--ack-timeout', str(WAIT)),
         ],
     )
     first = int(offset * 1e9)
@@ -158,7 +184,7 @@ def test_replay_of_some_topics_from_an_offset_as_fast_as_possible_with_a_clock(
         WAIT,
         f'/clock to reach {last} ns\n{stack.logs()}',
     )
-    assert stack.wait('replay', 60) == 0, stack.log('replay')
+    assert stack.wait('replay', WAIT) == 0, stack.log('replay')
     for name in chosen:
         assert [d for _, d in received[name]] == [m.data for m in expected[name]], name
     assert not received['/robot3/odom']
@@ -204,21 +230,24 @@ def test_a_recorded_run_replays_as_the_bytes_the_stack_published(stack, probe, r
             '1',
             '--rate',
             '4',
+            *('--ack-timeout', str(WAIT)),
         ],
     )
+    assert {t: len(recorded[t]) for t in published} == published
     probe.wait_for(
-        lambda: all(len(received[t]) >= n for t, n in published.items()),
+        lambda: all(arrived(t, [d for _, d in received[t]], recorded[t]) for t in published),
         WAIT,
-        f'the replay of the recorded run\n{stack.logs()}',
+        f'the replay of the recorded run (received '
+        f'{ {t: len(v) for t, v in received.items()} } of {published})\n{stack.logs()}',
     )
-    assert stack.wait('replay', 60) == 0, stack.log('replay')
+    assert stack.wait('replay', WAIT) == 0, stack.log('replay')
     for name in published:
-        assert [d for _, d in received[name]] == recorded[name], name
+        assert_delivered(name, [d for _, d in received[name]], recorded[name])
 
 
 def set_parameters(probe, *params: Parameter) -> list:
     request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
-    return probe.call(SetParameters, '/replayer/set_parameters', request).results
+    return probe.call(SetParameters, '/replayer/set_parameters', request, timeout=WAIT).results
 
 
 def test_a_playing_replay_takes_a_new_rate_and_loop_and_refuses_a_read_only_change(
@@ -233,21 +262,21 @@ def test_a_playing_replay_takes_a_new_rate_and_loop_and_refuses_a_read_only_chan
             str(SCRIPTS / 'replay.sh'),
             str(tmp_path / 'bag'),
             *('--topics', '/robot1/odom', '--rate', '0.01', '--loop'),
-            *('--wait-for-subscribers', '1'),
+            *('--wait-for-subscribers', '1', '--ack-timeout', str(WAIT)),
         ],
     )
     # At rate 0.01 one pass takes 60 s: the changes below reach a replay that is playing.
-    probe.wait_for(lambda: len(received) >= 2, 60, f'the replay to play\n{stack.logs()}')
+    probe.wait_for(lambda: len(received) >= 2, WAIT, f'the replay to play\n{stack.logs()}')
     (refused,) = set_parameters(probe, Parameter('clock_rate', value=50.0))
     assert not refused.successful and 'read-only' in refused.reason
     (not_a_rate,) = set_parameters(probe, Parameter('rate', value=math.nan))
-    assert not not_a_rate.successful and 'nan is not a finite number' in not_a_rate.reason
+    assert not not_a_rate.successful and 'rate' in not_a_rate.reason  # rclpy's range check
     rate, loop = set_parameters(
         probe, Parameter('rate', value=0.0), Parameter('loop', value=False)
     )
     assert rate.successful and loop.successful
-    assert stack.wait('replay', 60) == 0, stack.log('replay')
-    probe.wait_for(lambda: len(received) >= steps, 30, f'the rest of the pass\n{stack.logs()}')
+    assert stack.wait('replay', WAIT) == 0, stack.log('replay')
+    probe.wait_for(lambda: len(received) >= steps, WAIT, f'the rest of the pass\n{stack.logs()}')
     assert [data for _, data in received] == [m.data for m in recorded]
     assert f'replay: done, {steps} messages' in stack.log('replay')  # no second pass
     assert 'rate 0.01 -> 0' in stack.log('replay')

@@ -16,7 +16,7 @@ QoS: the first profile the recording says the publishers offered, else the stack
 the default ``wait_for_subscribers: 0`` starts at once. The replay runs in slices on a
 steady-clock timer (each publishes what is due, at most :data:`SLICE` seconds of work), so the
 node serves its parameter services and signals while it plays. At the end it waits (at most
-:data:`ACK_TIMEOUT` s) until reliable subscribers have acknowledged everything, then finishes
+``ack_timeout`` s) until reliable subscribers have acknowledged everything, then finishes
 with exit code 0. Progress goes to stderr every ``progress_period`` seconds.
 """
 
@@ -54,8 +54,6 @@ from formation_ctrl.ros.runner import EXIT_OK, StackNode, run
 TICK = 0.005
 #: Longest work of one timer callback [s]; the executor serves other work in between.
 SLICE = 0.05
-#: Longest wait at the end for reliable subscribers to acknowledge everything [s].
-ACK_TIMEOUT = 5.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +71,7 @@ class ReplayParams:
     wait_timeout: float
     progress_period: float
     schedule: str
+    ack_timeout: float
 
 
 def _nonempty(value: str) -> str | None:
@@ -109,6 +108,13 @@ PARAMETERS = (
         '',
         'write every publication to this JSON-lines file (kind, topic, log time, due and actual '
         'wall time since the pass began); empty: none',
+    ),
+    Param(
+        'ack_timeout',
+        5.0,
+        'at the end, wait this long at most for reliable subscribers to acknowledge [s]',
+        low=0.0,
+        high=_LONG,
     ),
 )
 
@@ -260,12 +266,17 @@ class Replayer(StackNode):
         if self.params.loop and self._passed:
             self._start_pass(now)
             return
-        self._ack_deadline = now + ACK_TIMEOUT
+        self._ack_deadline = now + self.params.ack_timeout
         self._phase = self._ack_phase
 
     def _ack_phase(self, now: float) -> None:
         acked = all(p.wait_for_all_acked(Duration()) for p in self._replay_publishers())
         if acked or now >= self._ack_deadline:
+            if not acked:
+                self.get_logger().warning(
+                    f'not every reliable subscriber acknowledged the replay within '
+                    f'{self.params.ack_timeout:g} s (ack_timeout): it may have missed messages'
+                )
             behind = (
                 f', at most {self._behind * 1e3:.1f} ms behind schedule' if self._behind else ''
             )
@@ -350,6 +361,12 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
     parser.add_argument(
         '--schedule', metavar='FILE', help='write every publication and its timing to FILE'
     )
+    parser.add_argument(
+        '--ack-timeout',
+        type=float,
+        metavar='S',
+        help='at the end, wait at most S s for subscribers to acknowledge (default 5)',
+    )
     args = parser.parse_args(argv)
     values: dict[str, Any] = {
         'bag': args.bag,
@@ -362,6 +379,7 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
         'wait_timeout': args.wait_timeout,
         'progress_period': 0.0 if args.quiet else None,
         'schedule': args.schedule,
+        'ack_timeout': args.ack_timeout,
     }
     rows = {p.name: p for p in PARAMETERS}
     for name, value in values.items():
