@@ -411,6 +411,23 @@ def test_a_controller_takes_a_new_schedule_but_not_one_that_rewrites_its_past() 
     assert controller.configuration(0)[0].c_theta == 0.5
 
 
+def test_a_request_keeps_the_configurations_before_its_step_as_the_same_objects() -> None:
+    sc = _changing()
+    schedule = schedule_of(sc)
+    controller = RobotController(ControllerConfig.from_scenario(sc, 1))
+    ref = sc.virtual_centre.reference(step_time(450, sc.period_ns))
+    x, y, yaw = sc.robots[0].initial_pose
+    sample = controller.observe(450, step_time(450, sc.period_ns), x, y, yaw, ref, 22.5)
+    controller.command(sample, {2: np.zeros(2), 3: np.zeros(2)})
+    accepted = request_change(schedule, {'gains': {3: {'c_theta': 0.7}}}, earliest_step=600)
+    assert accepted.schedule.configurations[1] is schedule.configurations[1]
+    assert accepted.schedule.structures[0] is schedule.structures[0]
+    controller.reschedule(accepted.schedule)
+    assert controller.configuration(450)[3] is schedule.configuration(450).heading_track(1)
+    assert accepted.schedule.configuration(700).robot(3).gains.c_theta == 0.7
+    assert accepted.schedule.configuration(900).robot(3).gains.c_theta == 0.7
+
+
 def test_a_neighbour_added_by_a_change_has_its_grace_period_from_then() -> None:
     buffer = NeighbourBuffer(
         1,

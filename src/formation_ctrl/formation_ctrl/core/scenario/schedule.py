@@ -101,7 +101,9 @@ class FormationSchedule:
     ``changes`` default to the scenario's scheduled ones. ``check`` (default: not
     ``scenario.trusted``) runs the full validation of every changed configuration;
     ``check_period=False`` leaves out only their period bound. ``reuse``: an earlier schedule
-    of the same scenario whose configurations before the first new change are kept as they are.
+    of the same scenario whose configurations before the first new change are kept as they are
+    (the same objects: a controller given the new schedule sees no change at the steps it has
+    computed).
     """
 
     def __init__(
@@ -128,27 +130,28 @@ class FormationSchedule:
             scenario.step_count,
             MAX_ROBOT_STEPS,
         )
-        structures = apply_changes(
+        kept = 0 if reuse is None else _kept(reuse, self.changes)
+        old_structures = () if reuse is None else reuse.structures[:kept]
+        old_configurations = () if reuse is None else reuse.configurations[1 : kept + 1]
+        done = sum(len(st.labels) for st in old_structures)
+        fresh = apply_changes(
             scenario.source,
-            scenario.robots,
-            scenario.edges,
-            self.changes,
+            old_structures[-1].robots if old_structures else scenario.robots,
+            old_structures[-1].edges if old_structures else scenario.edges,
+            sorted(self.changes, key=lambda c: c.step)[done:],
             law_kind=scenario.control_law,
             period_ns=scenario.period_ns,
         )
-        configurations = [scenario]
-        for n, structure in enumerate(structures):
-            kept = _reusable(reuse, n + 1, structure)
-            if kept is not None:
-                configurations.append(kept)
-                continue
+        structures: tuple[Structure, ...] = (*old_structures, *fresh)
+        configurations: list[Scenario] = [scenario, *old_configurations]
+        for structure in fresh:
             cfg = _configuration(scenario, configurations[-1], structure)
             if checking:
                 sample_robots(cfg, range(len(cfg.robots)))
                 if check_period:
                     _check_period(cfg, cfg.period_ns, period_analysis(cfg), 'control_rate')
             configurations.append(cfg)
-        self.structures = structures
+        self.structures: tuple[Structure, ...] = structures
         self.configurations: tuple[Scenario, ...] = tuple(configurations)
         self.steps: tuple[int, ...] = tuple(s.step for s in structures)
         self.warnings: tuple[str, ...] = tuple(w for s in structures for w in s.warnings)
@@ -269,17 +272,21 @@ def _robot_configuration(cfg: Scenario, robot_id: int, first: int) -> RobotConfi
     )
 
 
-def _reusable(reuse: FormationSchedule | None, n: int, structure: Structure) -> Scenario | None:
-    """The configuration n of ``reuse`` if it was made by the same changes at the same step."""
-    if reuse is None or n >= len(reuse.configurations):
-        return None
-    old = reuse.structures[n - 1]
-    if old.step != structure.step or old.labels != structure.labels:
-        return None
-    same_robots = all(a is b for a, b in zip(old.robots, structure.robots, strict=True))
-    if not (same_robots and old.edges == structure.edges):
-        return None
-    return reuse.configurations[n]
+def _kept(reuse: FormationSchedule, changes: Sequence[FormationChange]) -> int:
+    """How many of ``reuse``'s configurations (after the initial one) ``changes`` leave as they
+    are: those whose step's changes, and every earlier one, are the same change objects in the
+    same order."""
+    old = sorted(reuse.changes, key=lambda c: c.step)
+    new = sorted(changes, key=lambda c: c.step)
+    kept = 0
+    count = 0
+    for structure in reuse.structures:
+        count += len(structure.labels)
+        later = [c for c in new if c.step <= structure.step]
+        if len(later) != count or any(a is not b for a, b in zip(old[:count], later, strict=True)):
+            break
+        kept += 1
+    return kept
 
 
 def _configuration(root: Scenario, before: Scenario, structure: Structure) -> Scenario:
