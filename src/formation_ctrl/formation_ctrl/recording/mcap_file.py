@@ -35,7 +35,7 @@ import mmap
 import os
 import struct
 import zlib
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Container, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -107,6 +107,8 @@ _PARSERS: Mapping[int, Callable[[ReadDataStream], McapRecord]] = {
     Opcode.SUMMARY_OFFSET: SummaryOffset.read,
 }
 _IN_CHUNKS = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE)
+#: Records a scan of the data section need not parse (rebuilt, never read).
+_INDEXES = frozenset({Opcode.MESSAGE_INDEX})
 #: A message record's fixed fields: channel id, sequence, log time, publish time.
 _MESSAGE = struct.Struct('<HIQQ')
 #: What a damaged record makes the mcap record parsers (and the decompressors) raise.
@@ -372,10 +374,15 @@ class McapView:
             value = zlib.crc32(buf[pos : min(end, pos + _CRC_BLOCK)], value)
         return value
 
-    def record(self, pos: int, end: int) -> tuple[int, McapRecord | None, int]:
-        """``(opcode, record, record end)`` at ``pos`` (raises :class:`DamageError`)."""
+    def record(
+        self, pos: int, end: int, skip: Container[int] = ()
+    ) -> tuple[int, McapRecord | None, int]:
+        """``(opcode, record, record end)`` at ``pos`` (raises :class:`DamageError`); a record
+        whose opcode is in ``skip`` is framed but not parsed (None)."""
         buf = self.data()
         opcode, body, nxt = read_frame(buf, pos, end)
+        if opcode in skip:
+            return opcode, None, nxt
         return opcode, parse_record(opcode, buf[body:nxt], pos), nxt
 
 
@@ -397,7 +404,7 @@ def _scan_data(view: McapView, end: int, strict: bool) -> _Scan:
     scan = _Scan()
     pos = len(MAGIC)
     while pos < end:
-        opcode, record, nxt = view.record(pos, end)
+        opcode, record, nxt = view.record(pos, end, _INDEXES)
         if isinstance(record, Chunk):
             items, _ = chunk_contents(record, pos, strict)
             times = []
@@ -480,7 +487,7 @@ def _locate_damage(
                 number += 1
                 _check_chunk(view, pos, end, strict)
             else:
-                view.record(pos, end)
+                view.record(pos, end, _INDEXES)
         except DamageError as exc:
             name = f'chunk {number} (counted from the start)' if opcode == Opcode.CHUNK else ''
             return view.error(exc, name)

@@ -53,6 +53,7 @@ from formation_ctrl.recording.mcap_file import (
     McapView,
     chunk_contents,
     is_complete,
+    parse_chunk,
     read_frame,
 )
 from formation_ctrl.recording.qos_spec import channel_qos
@@ -198,12 +199,10 @@ def _scan(view: McapView) -> _Scan:
         start = pos
         try:
             opcode, body, nxt = read_frame(buf, pos, size)
-            record = None
             if opcode == Opcode.CHUNK:
-                record = view.record(pos, size)[1]
-                assert isinstance(record, Chunk)
-                items, checked = chunk_contents(record, pos, strict)
-                scan.chunks.append((pos, items, record.compression))
+                chunk = parse_chunk(buf[body:nxt], pos)
+                items, checked = chunk_contents(chunk, pos, strict)
+                scan.chunks.append((pos, items, chunk.compression))
                 for item in items:
                     if isinstance(item, Schema):
                         scan.schemas.setdefault(item.id, item)
@@ -212,7 +211,8 @@ def _scan(view: McapView) -> _Scan:
                 unchecked_from = None if checked else (unchecked_from or pos)
                 after_dropped = False
             else:
-                record = view.record(pos, size)[1]
+                skip = () if after_dropped else (Opcode.MESSAGE_INDEX,)
+                record = view.record(pos, size, skip)[1]
                 unchecked_from = pos if unchecked_from is None else unchecked_from
                 if opcode == Opcode.DATA_END:
                     break
