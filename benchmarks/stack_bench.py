@@ -12,13 +12,15 @@ run finish and prints one JSON line:
   steps were ticked and taken, and (summary format 2) the latency of each hop;
 * CPU ms per step of every node (utime + stime from /proc between the start of the run and
   the simulator's "run complete" line, over the steps of the run);
+* with ``--rt-priority N`` the nodes run real time with SCHED_FIFO N (FORMATION_RT_PRIORITY,
+  formation_ctrl.ros.scheduling; a baseline tree without it ignores the variable);
 * real time: the largest tracking error |e_i| [m] of every robot over the last
   ``--settle`` seconds (5), from its tracking_error messages, subscribed best effort 7 s
   before the end only (so that the measurement costs the stack nothing before then), and
   ``converged``: whether every error stayed below 1 cm.
 
 usage: python benchmarks/stack_bench.py SCENARIO [--real-time] [--duration S] [--hog]
-           [--tree DIR] [--label NAME] [--settle S]
+           [--rt-priority N] [--tree DIR] [--label NAME] [--settle S]
        (with scripts/env.sh sourced; uses the caller's ROS_DOMAIN_ID)
 """
 
@@ -44,6 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PASSED = (
     'HOME', 'LANG', 'LC_ALL', 'TERM', 'USER', 'ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
     'ROS_STATIC_PEERS', 'RMW_IMPLEMENTATION', 'FORMATION_EXECUTOR', 'OPENBLAS_NUM_THREADS',
+    'FORMATION_RT_PRIORITY',
 )  # fmt: skip
 #: A converged robot's largest tracking error over the last seconds [m] (issue 10's target).
 CONVERGED = 0.01
@@ -191,9 +194,13 @@ class ErrorProbe:
         self.rclpy.try_shutdown()
 
 
-def _stack_env() -> dict[str, str]:
+def _stack_env(rt_priority: int) -> dict[str, str]:
     env = {k: os.environ[k] for k in PASSED if k in os.environ}
     env['PATH'] = '/usr/local/bin:/usr/bin:/bin'
+    if rt_priority:
+        env['FORMATION_RT_PRIORITY'] = str(rt_priority)
+    else:
+        env.pop('FORMATION_RT_PRIORITY', None)
     return env
 
 
@@ -227,7 +234,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
         with cpu_hog(args.hog), open(logs / 'launcher.txt', 'wb') as out:
             launcher = subprocess.Popen(
-                command, env=_stack_env(), stdin=subprocess.DEVNULL, stdout=out, stderr=out
+                command,
+                env=_stack_env(args.rt_priority),
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=out,
             )
             cpu0: dict[int, float] = {}
             cpu1: dict[int, float] = {}
@@ -268,6 +279,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         'scenario': scenario.name,
         'robots': len(scenario.robot_ids),
         'hog': bool(args.hog),
+        'scheduling': f'SCHED_FIFO {args.rt_priority}' if args.rt_priority else 'normal',
         'duration': duration,
         'steps': steps,
         'seconds': round(summary['wall_time'], 3),
@@ -301,6 +313,12 @@ def main() -> None:
     parser.add_argument('--real-time', action='store_true', help='real time (default lockstep)')
     parser.add_argument('--duration', type=float, default=0.0, help='[s]; 0 = the scenario')
     parser.add_argument('--hog', action='store_true', help='a one-core busy loop beside the run')
+    parser.add_argument(
+        '--rt-priority',
+        type=int,
+        default=0,
+        help='real time: FORMATION_RT_PRIORITY of the nodes (SCHED_FIFO; 0 = normal scheduling)',
+    )
     parser.add_argument('--tree', default=str(ROOT), help='the source tree whose stack runs')
     parser.add_argument('--label', default='', help='a name for the tree in the results')
     parser.add_argument(

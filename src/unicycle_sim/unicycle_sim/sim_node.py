@@ -22,9 +22,8 @@ timer, re-armed for the next due time or deadline, paces the run (no polling tim
 
 from __future__ import annotations
 
-import ctypes
+import os
 import signal
-import sys
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -61,6 +60,7 @@ from formation_ctrl.ros.runner import (
     StackNode,
     main_for,
 )
+from formation_ctrl.ros.scheduling import rt_priority, tighten_timer_slack, use_fifo
 from formation_msgs.msg import PerturbationEvent, StepCommand
 from formation_msgs.srv import Perturb
 from unicycle_sim import gate
@@ -128,22 +128,6 @@ def command_fields(data: bytes) -> tuple[int, int, int, float, float, int, int]:
             m.sent_ns,
         )
     return sec * 1_000_000_000 + nanosec, robot_id, step, v, omega, error_sent, sent
-
-
-#: prctl(2) option that sets the calling thread's timer slack [ns] (Linux).
-_PR_SET_TIMERSLACK = 29
-
-
-def tighten_timer_slack() -> bool:
-    """Let this thread's timed waits end within 1 ns of their timeout instead of Linux's
-    default slack of 50 us (the wake-up timer paces real time); False where not possible."""
-    if not sys.platform.startswith('linux'):
-        return False
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return bool(libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0)
-    except (OSError, AttributeError):
-        return False
 
 
 # fmt: off
@@ -247,8 +231,14 @@ class UnicycleSimNode(StackNode):
         self.wake_timer = self.create_timer(1.0, self.wake_callback, clock=self.steady)
         self.wake_timer.cancel()
         self.armed: int | None = None
-        if not p.lockstep or tm.real_time_factor > 0:
+        priority = rt_priority(os.environ)
+        if not p.lockstep or tm.real_time_factor > 0:  # paced: never in lockstep flat out
             tighten_timer_slack()
+            problem = use_fifo(priority)
+            if problem:
+                self.get_logger().warning(problem)
+            elif priority:
+                self.get_logger().info(f'every thread runs with SCHED_FIFO {priority}')
         self._publish_clock(0)
         self.get_logger().info(
             f'scenario {sc.name!r}: {len(self.ids)} robots, '

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -62,6 +63,7 @@ from .convert import controller_status_msg, odometry_pose, reference_from_msg, s
 from .params import DIGEST_HELP, SCENARIO_HINT, Param, load_parameters, on_change, required
 from .qos import LATEST_QOS, profile
 from .runner import StackNode, main_for
+from .scheduling import rt_priority, use_fifo
 
 
 @dataclass(frozen=True)
@@ -281,9 +283,15 @@ class ControllerNode(StackNode):
                 raw=True,
             )
         on_change(self, PARAMETERS, lambda: self.params, self._parameters_changed)
+        priority = rt_priority(os.environ)
+        problem = '' if p.lockstep else use_fifo(priority)  # real time only (module doc)
+        if problem:
+            self.get_logger().warning(problem, once=True)
+        fifo = f', SCHED_FIFO {priority}' if priority and not (p.lockstep or problem) else ''
         self.get_logger().info(
             f'robot {p.robot_id}: neighbours {list(self.config.neighbours) or "none"}, '
             f'{"lockstep" if p.lockstep else "real time"}, period {self.period_ns * 1e-6:g} ms'
+            f'{fifo}'
         )
 
     def _stack_namespace(self, robot_id: int) -> str:
