@@ -105,7 +105,7 @@ def test_a_scheduled_displacement_acts_on_the_state_of_the_first_step_at_or_afte
     moved = arc_step(arc_step(arc_step(INITIAL, U[0], U[1], 0.005), U[0], U[1], 0.005), U[0],
                      U[1], 0.005)  # fmt: skip
     np.testing.assert_allclose(pose, moved[:, 0] + (1.0, -0.5, 0.0), atol=1e-15)
-    np.testing.assert_array_equal(b.poses[:, 0], pose)
+    np.testing.assert_array_equal(np.asarray(b.poses)[:, 0], pose)
 
 
 def test_a_request_before_the_start_acts_on_step_0() -> None:

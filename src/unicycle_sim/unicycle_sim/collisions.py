@@ -7,6 +7,7 @@ have been safe. Pure: the simulator node feeds it the poses of every step.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -36,7 +37,12 @@ class Contact:
 
 
 class ProximityMonitor:
-    """Tracks every pair of robots against a contact distance ``limit`` [m] (0 = no limit)."""
+    """Tracks every pair of robots against a contact distance ``limit`` [m] (0 = no limit).
+
+    Distances are computed pair by pair in Python floats with :func:`pairwise_distances`'
+    operations (the same values): for the few robots of a run that is several times cheaper
+    than numpy's calls.
+    """
 
     def __init__(self, robot_ids: Sequence[int], limit: float) -> None:
         if not (limit >= 0.0 and np.isfinite(limit)):
@@ -44,23 +50,33 @@ class ProximityMonitor:
         self.ids = tuple(robot_ids)
         self.limit = float(limit)
         n = len(self.ids)
-        self._rows, self._cols = np.triu_indices(n, k=1)
+        rows, cols = np.triu_indices(n, k=1)
         self.contacts = {
             (self.ids[a], self.ids[b]): Contact((self.ids[a], self.ids[b]))
-            for a, b in zip(self._rows, self._cols, strict=True)
+            for a, b in zip(rows, cols, strict=True)
         }
+        self._pairs = [
+            (int(a), int(b), self.contacts[(self.ids[a], self.ids[b])])
+            for a, b in zip(rows, cols, strict=True)
+        ]
 
-    def update(self, t: float, poses: ArrayLike) -> list[Contact]:
-        """Record the poses ``(3, N)`` at time t [s]; return the pairs that just came closer
-        than the limit (each new episode once)."""
-        d = pairwise_distances(poses)[self._rows, self._cols]
+    def update(self, t: float, poses: ArrayLike | Sequence[Sequence[float]]) -> list[Contact]:
+        """Record the poses ``(3, N)`` (an array, or rows of floats) at time t [s]; return the
+        pairs that just came closer than the limit (each new episode once)."""
+        if isinstance(poses, np.ndarray):
+            xs, ys = poses[0].tolist(), poses[1].tolist()
+        else:
+            xs, ys = poses[0], poses[1]  # type: ignore[index]
+        limit = self.limit
         started = []
-        for a, b, dist in zip(self._rows, self._cols, d, strict=True):
-            c = self.contacts[(self.ids[a], self.ids[b])]
+        for a, b, c in self._pairs:
+            dx = xs[a] - xs[b]
+            dy = ys[a] - ys[b]
+            dist = math.sqrt(dx * dx + dy * dy)
             if dist < c.min_distance:
-                c.min_distance = float(dist)
+                c.min_distance = dist
                 c.min_time = t
-            close = dist < self.limit
+            close = dist < limit
             if close:
                 c.steps_in_contact += 1
                 if not c.in_contact:

@@ -394,14 +394,13 @@ class UnicycleSimNode(StackNode):
             self.finish()
 
     def _publish(self, b: Boundary) -> None:
-        stamp = time_msg(b.t_ns)
         for d, pose in b.displaced:
             x, y, theta = (float(v) for v in pose)
             event = PerturbationEvent(
                 robot_id=d.robot, step=b.k, dx=d.dx, dy=d.dy, dtheta=d.dtheta, x=x, y=y,
                 theta=theta, source=d.source,
             )  # fmt: skip
-            event.header.stamp = stamp
+            event.header.stamp = time_msg(b.t_ns)
             event.header.frame_id = 'world'
             self.event_pub.publish(event)
             self.get_logger().info(
@@ -409,20 +408,21 @@ class UnicycleSimNode(StackNode):
                 f'{d.dtheta:g}) at t = {b.t_ns * 1e-9:.3f} s -> pose '
                 f'({x:.3f}, {y:.3f}, {theta:.3f})'
             )
+        (xs, ys, thetas), (vs, omegas) = b.poses, b.commands
+        t_ns, k, log = b.t_ns, b.k, self.sim.hops
+        for col, (pub, writer) in enumerate(self.odom_out):
+            data = writer.encode(t_ns, xs[col], ys[col], thetas[col], vs[col], omegas[col])
+            log.published(col, k, time.monotonic_ns())
+            pub.publish(data)
+        # After the odometry: it is what the controllers wait for.
+        if b.clock:
+            self._publish_clock(b.t_ns)
         for c in b.contacts:
             self.get_logger().warning(
                 f'contact: robots {c.pair[0]} and {c.pair[1]} are {c.min_distance:.3f} m apart '
                 f'(< contact_distance {self.params.contact_distance:g} m) at t = '
                 f'{b.t_ns * 1e-9:.3f} s{"" if c.episodes == 1 else f" (episode {c.episodes})"}'
             )
-        if b.clock:
-            self._publish_clock(b.t_ns)
-        (xs, ys, thetas), (vs, omegas) = b.poses.tolist(), b.commands.tolist()
-        t_ns, k, log = b.t_ns, b.k, self.sim.hops
-        for col, (pub, writer) in enumerate(self.odom_out):
-            data = writer.encode(t_ns, xs[col], ys[col], thetas[col], vs[col], omegas[col])
-            log.published(col, k, time.monotonic_ns())
-            pub.publish(data)
 
     def _publish_clock(self, t_ns: int) -> None:
         self.clock_pub.publish(_CLOCK(*divmod(t_ns, 1_000_000_000)))

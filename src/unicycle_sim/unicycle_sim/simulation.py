@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from formation_ctrl.core.scenario import Scenario
 from unicycle_sim.collisions import Contact, ProximityMonitor
 from unicycle_sim.errors import PerturbationError
-from unicycle_sim.fleet import Fleet, check_perturbation
+from unicycle_sim.fleet import Fleet, Rows, check_perturbation
 from unicycle_sim.pacing import HopLog, PeriodStats
 from unicycle_sim.perturbations import Displacement, PerturbationQueue
 from unicycle_sim.stepper import LockstepBarrier, RealTimeStepper, Step, StepTiming
@@ -32,16 +32,17 @@ __all__ = ['Boundary', 'Reply', 'Simulation']
 class Boundary:
     """The state of step ``k`` at ``t_ns`` [ns of sim time], to publish.
 
-    ``poses (3, N)`` [m, rad; world], ``commands (2, N)`` the commands held over the step
-    that led here [m/s, rad/s]; ``clock``: /clock goes out at this step; ``displaced``: each
-    displacement applied and the pose ``(3,)`` it gave; ``contacts``: contact episodes that
-    started at this step.
+    ``poses`` ``(xs, ys, thetas)`` [m, rad; world] and ``commands`` ``(vs, omegas)`` the
+    commands held over the step that led here [m/s, rad/s], each a tuple of N floats in
+    ``robot_ids`` order (``np.asarray`` gives the ``(3, N)`` and ``(2, N)`` arrays); ``clock``:
+    /clock goes out at this step; ``displaced``: each displacement applied and the pose ``(3,)``
+    it gave; ``contacts``: contact episodes that started at this step.
     """
 
     k: int
     t_ns: int
-    poses: NDArray[np.float64]
-    commands: NDArray[np.float64]
+    poses: Rows
+    commands: Rows
     clock: bool
     displaced: tuple[tuple[Displacement, NDArray[np.float64]], ...]
     contacts: tuple[Contact, ...]
@@ -215,13 +216,13 @@ class Simulation:
             (d, self.fleet.displace(d.robot, d.dx, d.dy, d.dtheta))
             for d in self.perturbations.due(self.k)
         )
-        poses = self.fleet.poses
+        poses = self.fleet.pose_rows()
         contacts = tuple(self.proximity.update(t_ns * 1e-9, poses))
         return Boundary(
             self.k,
             t_ns,
             poses,
-            self.fleet.commands,
+            self.fleet.command_rows(),
             self.k % self.timing.clock_every == 0,
             displaced,
             contacts,
