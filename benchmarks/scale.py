@@ -23,7 +23,7 @@ Writes the rows as JSON (``--out``), a PNG (``--plot``) and, with ``--doc``, the
 
 usage: python benchmarks/scale.py [--robots 3 10 25 50 100] [--modes lockstep realtime]
            [--groups 1 10] [--lockstep-duration S] [--realtime-duration S]
-           [--reference N] [--out FILE] [--plot FILE] [--doc FILE]
+           [--reference N] [--out FILE] [--plot FILE] [--doc FILE] [--from JSON]
        (run with scripts/env.sh sourced; uses the caller's ROS_DOMAIN_ID)
 """
 
@@ -59,6 +59,9 @@ ROOT = Path(__file__).resolve().parents[1]
 RATE = 50.0
 #: Above this many participants the run uses a Discovery Server (``--discovery auto``).
 LOCALHOST_PARTICIPANTS = 24
+#: A hundred processes starting at once on two busy cores take minutes, and the first step
+#: (every controller builds its heading track) can take longer than the default step_timeout.
+PATIENT = ('sim:startup_timeout:=900.0', 'sim:step_timeout:=120.0')
 _STARTS = re.compile(r'\[(\d+\.\d+)\] \[unicycle_sim\]: every participant is up')
 _CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 _PAGE = os.sysconf('SC_PAGE_SIZE')
@@ -123,7 +126,7 @@ def run_once(
         scenario, lockstep=lockstep, duration=duration, rate=0.0 if lockstep else 1.0,
         record=False, logs=logs, summary=logs / 'summary.json', robots_per_process=k,
         discovery=discovery if discovery != 'server' else f'server:{port}',
-        params=['sim:progress_period:=0.0'],
+        params=['sim:progress_period:=0.0', *PATIENT],
     )  # fmt: skip
     procs = [dataclasses.replace(p, terminal=False) for p in processes(spec)]
     started = time.time()
@@ -147,6 +150,7 @@ def run_once(
                 peak_pss = max(peak_pss, sum(pss_bytes(pid) for pid in pids.values()))
             time.sleep(0.5)
         cpu1 = {name: cpu_seconds(pid) for name, pid in pids.items() if name != 'sim'}
+        supervisor.watch()  # the simulator has exited: it ended the run
         result = supervisor.stop()
     cpu1['sim'] = result.exits['sim'].cpu
     summary = read_summary(logs / 'summary.json')
@@ -192,7 +196,7 @@ def reference_check(scenario: Path, duration: float, k: int, port: int) -> dict[
     spec = StackSpec.create(
         scenario, lockstep=True, duration=duration, record=True, bag=logs / 'bag', logs=logs,
         summary=logs / 'summary.json', robots_per_process=k, discovery=f'server:{port}',
-        params=['sim:progress_period:=0.0'],
+        params=['sim:progress_period:=0.0', *PATIENT],
     )  # fmt: skip
     procs = [dataclasses.replace(p, terminal=False) for p in processes(spec)]
     result = Supervisor(procs, prog='scale').run()
@@ -358,7 +362,8 @@ def write_doc(
         *laws,
         '',
     ]
-    if reference is not None:
+    lines += ['Against the targets (a 2-core machine):', '', *targets(rows, reference), '']
+    if reference is not None and 'error' not in reference:
         lines += [
             f'Reference check: a recorded lockstep run of {reference["robots"]} robots '
             f'({reference["steps"]} steps, K = {reference["robots_per_process"]}) deviates from '
@@ -367,6 +372,47 @@ def write_doc(
             '',
         ]
     path.write_text('\n'.join(lines))
+
+
+def _pick(rows: Sequence[dict[str, Any]], n: int, mode: str) -> list[dict[str, Any]]:
+    return sorted(
+        (r for r in rows if r['robots'] == n and r['mode'] == mode),
+        key=lambda r: r['robots_per_process'],
+    )
+
+
+def targets(rows: Sequence[dict[str, Any]], reference: dict[str, Any] | None) -> list[str]:
+    """The issue's targets, each with what was measured (a line per target)."""
+
+    def each(found: list[dict[str, Any]], text: str) -> str:
+        if not found:
+            return 'not measured'
+        return '; '.join(f'K = {r["robots_per_process"]}: {text.format(**r)}' for r in found)
+
+    realtime = _pick(rows, 50, 'real time')
+    lockstep = _pick(rows, 100, 'lockstep')
+    starts = _pick(rows, 50, 'lockstep') + _pick(rows, 50, 'real time')
+    largest = max((r['robots'] for r in rows), default=0)
+    memory = [r for r in rows if r['robots'] == largest]
+    out = [
+        '- 50 robots in real time at 50 Hz with < 1 % misses: '
+        + each(realtime, '{real_time_factor:.2f}x real time, {miss_rate:.2%} misses'),
+        '- 100 robots to completion in lockstep: '
+        + each(lockstep, '{steps} steps at {steps_per_s:.1f} steps/s'),
+    ]
+    if reference is not None and 'error' in reference:
+        out.append(f'- ... equal to the reference to 1e-9: not checked ({reference["error"]})')
+    elif reference is not None:
+        out.append(
+            f'- ... equal to the reference to 1e-9: {reference["max_pose_deviation"]:.2g} '
+            f'({reference["robots"]} robots, K = {reference["robots_per_process"]})'
+        )
+    out += [
+        '- start-up of 50 robots under 30 s: ' + each(starts, '{startup_s:.0f} s ({mode})'),
+        f'- memory per robot ({largest} robots, PSS): '
+        + each(memory, '{pss_mb_per_robot:.0f} MB ({mode})'),
+    ]
+    return out
 
 
 def main() -> int:
@@ -383,7 +429,24 @@ def main() -> int:
     parser.add_argument('--plot', type=Path, default=ROOT / 'docs' / 'figures' / 'scale.png')
     parser.add_argument('--doc', type=Path, help='write the Markdown page here')
     parser.add_argument('--status', default='', help='a sentence for the page (e.g. how busy)')
+    parser.add_argument(
+        '--update', action='store_true',
+        help='keep the rows of --out that this run does not measure again',
+    )  # fmt: skip
+    parser.add_argument(
+        '--from', dest='saved', type=Path, metavar='JSON',
+        help='no runs: write the plot and the page from the results of an earlier run',
+    )  # fmt: skip
     args = parser.parse_args()
+    if args.saved is not None:
+        saved = json.loads(args.saved.read_text())
+        notes = {key: saved[key] for key in ('date', 'machine', 'load', 'status')}
+        plot(saved['rows'], args.plot)
+        if args.doc is not None:
+            write_doc(
+                args.doc, saved['rows'], saved['reference'], args.plot, saved['command'], notes
+            )
+        return 0
     command = shlex.join(['python', 'benchmarks/scale.py', *sys.argv[1:]])
     load = load_average()
     port = 11811 + int(os.environ.get('ROS_DOMAIN_ID', '0'))
@@ -422,10 +485,24 @@ def main() -> int:
     reference = None
     if args.reference:
         k = max(args.groups)
-        reference = reference_check(
-            scenario_file(folder, args.reference, duration), args.lockstep_duration, k, port
-        )
+        try:
+            reference = reference_check(
+                scenario_file(folder, args.reference, duration), args.lockstep_duration, k, port
+            )
+        except (RuntimeError, FormationError) as err:
+            print(f'scale: reference check of N={args.reference}: {err}', file=sys.stderr)
+            reference = {'robots': args.reference, 'robots_per_process': k, 'error': str(err)}
         print(json.dumps(reference), flush=True)
+    measured = len(rows)
+    if args.update and args.out.exists():
+        earlier = json.loads(args.out.read_text())
+        again = {(r['robots'], r['mode'], r['robots_per_process']) for r in rows}
+        rows += [
+            r for r in earlier['rows']
+            if (r['robots'], r['mode'], r['robots_per_process']) not in again
+        ]  # fmt: skip
+        reference = reference or earlier.get('reference')
+        command = f'{earlier["command"]}; then {command}'
     args.out.parent.mkdir(parents=True, exist_ok=True)
     notes = {
         'date': time.strftime('%Y-%m-%d %H:%M'),
@@ -440,7 +517,7 @@ def main() -> int:
         plot(rows, args.plot)
     if args.doc is not None:
         write_doc(args.doc, rows, reference, args.plot, command, notes)
-    return 0 if len(rows) == len(plan) else 1
+    return 0 if measured == len(plan) else 1
 
 
 if __name__ == '__main__':
