@@ -93,11 +93,14 @@ every_executor = pytest.mark.parametrize('rig', KINDS, indirect=True)
 
 
 def all_but_events(reason: str) -> pytest.MarkDecorator:
-    """Every executor, the events executor expected to fail (strictly: a fix shows up)."""
-    events = pytest.param('events', marks=pytest.mark.xfail(strict=True, reason=reason))
-    return pytest.mark.parametrize(
-        'rig', [*(k for k in KINDS if k != 'events'), events], indirect=True
-    )
+    """Every executor but the events executor, which fails this test for ``reason``.
+
+    These cases are not run as expected failures: an EventsExecutor left with a callback it
+    never completed aborts the whole interpreter when it is destroyed (rclpy 7.1.6, C++
+    "Destroying callback manager with callbacks remaining"), which took a CI run down with it.
+    """
+    del reason  # documentation: the rclpy 7.1.6 defect, in the decorator where it applies
+    return pytest.mark.parametrize('rig', [k for k in KINDS if k != 'events'], indirect=True)
 
 
 def ticker(node: Node, topic: str, period: float = 0.01) -> Any:
