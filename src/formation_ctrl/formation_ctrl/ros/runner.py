@@ -13,9 +13,9 @@ through :func:`run` (or :func:`main_for`), so there is exactly one way to
   call :meth:`StackNode.stop_requested` of every node (default: finish now; the recorder
   drains first); a second signal finishes every node at once. Then :meth:`StackNode.on_finish`
   runs while the context is still alive (a node may still publish or print its report), the
-  executor is shut down before the nodes are destroyed (a signal-interrupted wait could
-  otherwise hold their handles), and the process exits with the first non-zero code of its
-  nodes, else 0.
+  executor keeps spinning for :data:`LINGER` seconds (replies in flight), it is shut down
+  before the nodes are destroyed (a signal-interrupted wait could otherwise hold their
+  handles), and the process exits with the first non-zero code of its nodes, else 0.
 
 Nothing blocks in a callback: long work is cut into timer-driven slices by the nodes.
 """
@@ -66,6 +66,10 @@ DEFAULT_EXECUTOR = 'lean'
 
 #: Longest wait of one spin slice [s]; a signal is acted on within about this time.
 SIGNAL_POLL = 0.1
+#: How long a finished process keeps spinning before its nodes are destroyed [s]: a reply or
+#: message sent by the callback that finished the run is still in flight (destroying its
+#: writer drops it; a service that ends the run lost its reply about one call in ten).
+LINGER = 0.25
 
 N = TypeVar('N', bound='StackNode')
 
@@ -213,6 +217,8 @@ def run(
             ex.spin_until_future_complete(finished, timeout_sec=SIGNAL_POLL)
         for node in nodes:
             node.on_finish()
+        if ex.context.ok():
+            ex.spin_until_future_complete(Future(), timeout_sec=LINGER)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
