@@ -12,7 +12,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControllerStatus.msg"
   "msg/StepCommand.msg"
   "msg/PerturbationEvent.msg"
+  "msg/FormationChange.msg"
   "srv/Perturb.srv"
+  "srv/ChangeFormation.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

@@ -67,7 +67,8 @@ def test_offered_qos_that_is_not_a_list_of_profiles_is_refused_naming_where(text
 
 def test_the_stack_table_the_recorder_records_has_every_topic_with_its_type_and_qos():
     topics = stack_topic_table([1, 2])
-    assert len(topics) == 3 + 2 * 5
+    assert len(topics) == 4 + 2 * 5
+    assert topics['/formation_changes'].type_name == 'formation_msgs/msg/FormationChange'
     assert topics['/robot2/step_cmd'].type_name == 'formation_msgs/msg/StepCommand'
     odom = topic_of('/robot17/odom')
     assert odom is not None and odom.type_name == 'nav_msgs/msg/Odometry'

@@ -120,9 +120,10 @@ def test_written_padding_is_zero_so_equal_values_give_equal_bytes():
     write = wire.TRACKING_ERROR.writer({'header.frame_id': 'world'}, ['robot_id', 'step', 'ex'])
     data = write(2, 5, 1.0)
     assert data == write(2, 5, 1.0)
-    # 'world' + NUL ends at 18, robot_id is aligned to 20: two bytes of padding.
+    # 'world' + NUL ends at 18, robot_id is aligned to 20: two bytes of padding; run_id (not
+    # written: 0) at 24, then four bytes of padding before the step at 32.
     assert data[4 + 18 : 4 + 20] == b'\x00\x00'
-    assert struct.unpack_from('<IQd', data, 4 + 20) == (2, 5, 1.0)
+    assert struct.unpack_from('<II4xQd', data, 4 + 20) == (2, 0, 5, 1.0)
 
 
 def test_the_odometry_writer_equals_fill_odometry_for_the_same_state():
@@ -146,7 +147,7 @@ def test_the_odometry_writer_equals_fill_odometry_for_the_same_state():
         (b'\x00\x01\x00\x00' + bytes(6), 'too few'),
         (
             b'\x00\x01\x00\x00' + struct.pack('<iII', 0, 0, 6) + b'world\x00' + bytes(3),
-            'layout has 60',
+            'layout has 68',
         ),
     ],
 )

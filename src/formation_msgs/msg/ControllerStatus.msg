@@ -4,6 +4,9 @@
 std_msgs/Header header
 # Robot index i, 1..n [-].
 uint32 robot_id
+# Run this message belongs to (the launcher's run id, the nodes' run_id parameter; 0 = no
+# run id: a node with run id 0 accepts any) [-]. Messages of another run are ignored and counted.
+uint32 run_id
 # Control step k [-].
 uint64 step
 # Commanded forward speed v_i, eq. (7), after any limit [m/s; body frame].
@@ -24,3 +27,12 @@ float64 lyapunov_share
 uint32 missing_neighbours
 # True if an actuator limit clipped v or omega at this step [-].
 bool saturated
+# Neighbour messages dropped since the start: a robot_id other than the topic's robot, a
+# non-finite value, or a step outside the window of steps the controller keeps [-].
+uint64 rejected_messages
+# Messages of another run (another run_id) ignored since the start [-].
+uint64 stray_messages
+# True if the safety filter changed the command at this step [-].
+bool filtered
+# True if the safety filter found no safe command within the limits and braked instead [-].
+bool fallback

@@ -5,6 +5,9 @@
 std_msgs/Header header
 # Robot index i, 1..n [-].
 uint32 robot_id
+# Run this message belongs to (the launcher's run id, the nodes' run_id parameter; 0 = no
+# run id: a node with run id 0 accepts any) [-]. Messages of another run are ignored and counted.
+uint32 run_id
 # Control step k this command is held over (from t_k to t_k+1) [-].
 uint64 step
 # Forward speed v_i [m/s; body frame].

@@ -6,6 +6,9 @@
 std_msgs/Header header
 # Robot index i, 1..n as in the paper [-].
 uint32 robot_id
+# Run this message belongs to (the launcher's run id, the nodes' run_id parameter; 0 = no
+# run id: a node with run id 0 accepts any) [-]. Messages of another run are ignored and counted.
+uint32 run_id
 # Control step k the error belongs to (t_k = k * control period) [-].
 uint64 step
 # x component of e_i = p_i^d - p_i [m; world frame].

@@ -3,6 +3,13 @@
 
 # stamp: the time t this reference is for [ROS time]; frame_id: "world".
 std_msgs/Header header
+# Run this message belongs to (the launcher's run id, the nodes' run_id parameter; 0 = no
+# run id: a node with run id 0 accepts any) [-]. Messages of another run are ignored and counted.
+uint32 run_id
+# Formation changes accepted at run time (on /formation_changes) before this reference went out:
+# a node computes this step only after applying that many, so that every node uses the same
+# configuration at every step [-].
+uint32 changes
 # Control step k this reference is for (t_k = k * control period) [-].
 uint64 step
 # Position x_vc^d(t) [m; world frame].

@@ -195,17 +195,31 @@ CLOCK = Topic(
     'unicycle_sim',
     'simulation time (decimated); every other node runs with use_sim_time',
 )
+FORMATION_CHANGES = Topic(
+    'formation_changes',
+    'formation_msgs/msg/FormationChange',
+    STACK,
+    False,
+    'virtual_center',
+    'every formation change accepted at run time (step, canonical entry), latched, in order',
+)
 PERTURB = Service(
     'perturb',
     'formation_msgs/srv/Perturb',
     'unicycle_sim',
     'displace one robot at the next step; replies with the pose, success and a message',
 )
+CHANGE_FORMATION = Service(
+    'change_formation',
+    'formation_msgs/srv/ChangeFormation',
+    'virtual_center',
+    'change offsets, gains or edges from a step on; replies with the step, success, message',
+)
 
 #: Per-robot topics, in the order the docs list them.
 ROBOT_TOPICS: tuple[Topic, ...] = (ODOM, TRACKING_ERROR, STEP_CMD, CMD_VEL, STATUS)
 #: Topics of the stack as a whole.
-STACK_TOPICS: tuple[Topic, ...] = (CLOCK, VIRTUAL_CENTER, PERTURBATIONS)
+STACK_TOPICS: tuple[Topic, ...] = (CLOCK, VIRTUAL_CENTER, PERTURBATIONS, FORMATION_CHANGES)
 
 #: Coordinate frames (tf2 names: no leading slash). ``world`` is the fixed frame every pose,
 #: error and marker is expressed in; ``map`` -> ``world`` is a static identity (so that tools

@@ -240,6 +240,7 @@ TRACKING_ERROR = CdrLayout(
     (
         *HEADER,
         ('robot_id', 'uint32'),
+        ('run_id', 'uint32'),
         ('step', 'uint64'),
         ('ex', 'float64'),
         ('ey', 'float64'),
@@ -252,6 +253,7 @@ STEP_COMMAND = CdrLayout(
     (
         *HEADER,
         ('robot_id', 'uint32'),
+        ('run_id', 'uint32'),
         ('step', 'uint64'),
         ('v', 'float64'),
         ('omega', 'float64'),
@@ -264,6 +266,8 @@ VIRTUAL_CENTER = CdrLayout(
     'formation_msgs/msg/VirtualCenter',
     (
         *HEADER,
+        ('run_id', 'uint32'),
+        ('changes', 'uint32'),
         ('step', 'uint64'),
         *((name, 'float64') for name in ('x', 'y', 'theta', 'dx', 'dy', 'dtheta')),
         *((name, 'float64') for name in ('ddx', 'ddy', 'ddtheta')),
