@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -17,6 +18,7 @@ from formation_ctrl.analysis.metrics import (
     tracking_norms,
 )
 from formation_ctrl.analysis.run_data import PerturbationMark, RunData
+from formation_ctrl.core.paths import repository_root
 
 DT = 0.01
 
@@ -183,3 +185,11 @@ def test_markdown_tables_keep_their_columns():
     for table in filter(None, tables):
         widths = {line.replace(r'\|', '').count('|') for line in table}
         assert len(widths) == 1, table
+
+
+def test_a_run_inside_the_repository_is_recorded_by_its_path_relative_to_the_root():
+    inside = repository_root() / 'bags' / 'some-run'
+    run = dataclasses.replace(make_run(decaying([1.0, 0.5, 0.25])), source=str(inside))
+    metrics = compute_metrics(run)
+    assert metrics['run']['source'] == 'bags/some-run'
+    assert str(repository_root()) not in metrics_markdown(metrics)

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_ctrl.analysis.run_data import RunData
+from formation_ctrl.core.paths import relative_to_root
 from formation_ctrl.core.reference import settling_time
 
 __all__ = [
@@ -245,7 +246,7 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
     return {
         'run': {
             'name': run.name,
-            'source': run.source,
+            'source': relative_to_root(run.source),
             'robots': list(run.robot_ids),
             'samples': int(run.t.size),
             't_start': float(run.t[0]),
