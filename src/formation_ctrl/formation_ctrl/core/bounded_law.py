@@ -1,6 +1,6 @@
 """A smoothly saturated variant of the paper's law: bounded inputs, V non-increasing.
 
-Derived for this project (../shared/notes/bounded-law.md, checked in docs/beyond-the-paper.md),
+Derived for this project (docs/sources/bounded-law.md, checked in docs/beyond-the-paper.md),
 not taken from the paper. Notation of :mod:`formation_ctrl.core.control_law`: e_i = p_i^d - p_i
 [m; world], sigma_ij = e_i - e_j, theta_i^e [rad], u_i = (cos theta_i, sin theta_i), R and eta
 of eqs. (7)-(8). Gains are scalars: k_i = c_xe = c_ye of robot i and k_ij = c_x = c_y of edge

@@ -6,7 +6,7 @@ showed about 60 % of a process's time inside rclpy's SingleThreadedExecutor mach
 set is rebuilt for every callback, with a generator, an ExitStack of handles, can_execute
 filtering, a Timer object for the timeout and a Task plus coroutine per callback. A loop that
 waits on a wait set of its own and takes messages directly ran the same chain 2-3 times faster
-(docs: ../shared/notes/ros2-jazzy-from-pypi.md, items 12-13). :class:`LeanExecutor` is that
+(docs/sources/ros2-jazzy-from-pypi.md, items 12-13). :class:`LeanExecutor` is that
 loop made complete:
 
 * one ``_rclpy.WaitSet``, re-created only when the set of entities changes (a node added or
