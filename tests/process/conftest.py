@@ -1,6 +1,7 @@
 """Fixtures for process-level tests: real ROS 2 processes on a private domain, always cleaned up.
 
-Every test gets its own ROS_DOMAIN_ID (so concurrently running stacks never see each other),
+Every test gets its own ROS_DOMAIN_ID, held exclusively for the test's duration across every
+process on the machine (tests/process/domains.py: concurrent sessions never share one),
 LOCALHOST discovery, a `stack` that starts processes in their own process groups and stops
 them at teardown (SIGINT, then SIGKILL after a grace period, then a check that none
 survived), and a `probe`: an rclpy node in the test process that waits on topics and
@@ -10,7 +11,6 @@ services, never on fixed sleeps.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import os
 import subprocess
 import sys
@@ -24,17 +24,23 @@ import pytest
 from formation_ctrl.launch.groups import group_alive, spawn, stop_groups
 from formation_ctrl.launch.spec import ProcessSpec
 
+from .domains import DomainLease, lease_domain
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = ROOT / 'scripts'
 CONFIG = ROOT / 'config'
 PEERS = Path(__file__).resolve().parent / 'peers'
 
-_domain_counter = itertools.count()
+#: Leases of :func:`_domain_id`, held until this process exits.
+_held: list[DomainLease] = []
 
 
 def _domain_id() -> int:
-    """A ROS domain id unlikely to be in use by another test stack on this machine [-]."""
-    return 110 + (os.getpid() * 13 + next(_domain_counter)) % 100
+    """A ROS domain id nobody else on this machine holds, held until this process exits (for
+    fixtures wider than a test; a test's own is the ``domain_id`` fixture) [-]."""
+    lease = lease_domain()
+    _held.append(lease)
+    return lease.domain_id
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -106,8 +112,13 @@ class Stack:
 
 
 @pytest.fixture
-def domain_id() -> int:
-    return _domain_id()
+def domain_id() -> Iterator[int]:
+    """This test's ROS domain id, exclusively its own until its teardown [-]."""
+    lease = lease_domain()
+    try:
+        yield lease.domain_id
+    finally:
+        lease.release()
 
 
 @pytest.fixture
