@@ -48,6 +48,8 @@ def fake(monkeypatch) -> type[FakeSupervisor]:
         (['--param', 'controller:name:=a b'], "unknown parameter 'name' of the controllers"),
         (['--param', 'sim:wait_for_nodes:=[a]'], "node name 'a' must be a full name"),
         (['no_such_case'], "run.sh: scenario 'no_such_case': no such file"),
+        (['--run-id', '0'], 'run.sh: --run-id 0: must be a whole number in 1..4294967295'),
+        (['--run-id', '4294967296'], 'run.sh: --run-id 4294967296: must be a whole number in'),
     ],
 )
 def test_a_bad_option_exits_2_naming_it_before_anything_starts(
@@ -66,6 +68,10 @@ def test_a_bad_option_exits_2_naming_it_before_anything_starts(
         (['--duration', 'soon'], "argument --duration: invalid float value: 'soon'"),
         (['--executor', 'fast'], "argument --executor: invalid choice: 'fast'"),
         (['a', 'b'], 'unrecognized arguments: b'),
+        (
+            ['--run-id', '0x10'],
+            "argument --run-id: '0x10' is not a whole number (give 1..4294967295)",
+        ),
     ],
 )
 def test_an_option_that_does_not_parse_exits_2_naming_it(fake, capsys, args, message):
@@ -94,7 +100,8 @@ def test_a_run_passes_the_summary_path_and_reports_it(fake, tmp_path, capsys):
     (logs / 'summary.json').write_text(json.dumps(dict.fromkeys(SUMMARY_KEYS)))
     assert cli.main(['run', '--no-record', '--lockstep', '--logs', str(logs)]) == 0
     sim = next(p for p in fake.started if p.name == 'sim')
-    assert sim.argv[-2:] == ('-p', f'summary:={logs / "summary.json"}')
+    at = sim.argv.index(f'summary:={logs / "summary.json"}')
+    assert sim.argv[at - 1] == '-p'
     assert f'run.sh: summary in {logs / "summary.json"}' in capsys.readouterr().err
 
 
@@ -142,6 +149,7 @@ def test_a_node_start_refuses_what_does_not_apply_to_the_node(capsys, role, args
          {'lockstep': True, 'v_max': 2.0}),
         ('virtual_center', ['--param', 'lead_time:=0.2'], 'virtual_center',
          {'params': ['virtual_center:lead_time:=0.2']}),
+        ('virtual_center', ['--run-id', '9'], 'virtual_center', {'run_id': 9}),
     ],
 )  # fmt: skip
 def test_a_node_start_runs_exactly_the_process_run_would(monkeypatch, role, args, name, options):
@@ -155,3 +163,29 @@ def test_a_node_start_runs_exactly_the_process_run_would(monkeypatch, role, args
     spec = StackSpec.create(SCENARIO, record=False, executor='events', **options)
     expected = next(p for p in processes(spec) if p.name == name)
     assert ran == [(expected.argv[0], expected.argv, 'events')]
+
+
+def test_a_run_prints_its_run_id_passes_it_and_records_it_in_run_json(fake, tmp_path, capsys):
+    logs = tmp_path / 'logs'
+    assert cli.main(['run', '--no-record', '--run-id', '4242', '--logs', str(logs)]) == 0
+    assert 'run id 4242; logs in' in capsys.readouterr().err
+    centre = next(p for p in fake.started if p.name == 'virtual_center')
+    assert 'run_id:=4242' in centre.argv
+    record = json.loads((logs / 'run.json').read_text())
+    assert record['run_id'] == 4242 and record['exit_code'] == 0
+    assert record['scenario'] == 'paper_tracking_connected'
+
+
+def test_each_run_draws_its_own_run_id(fake, tmp_path):
+    drawn = []
+    for n in range(3):
+        logs = tmp_path / str(n)
+        assert cli.main(['run', '--no-record', '--logs', str(logs)]) == 0
+        drawn.append(json.loads((logs / 'run.json').read_text())['run_id'])
+    assert len(set(drawn)) == 3 and all(1 <= i < 2**32 for i in drawn)
+
+
+def test_the_run_json_keeps_a_failed_runs_exit_code(fake, tmp_path):
+    fake.result = RunResult(3, False, 'sim', {})
+    assert cli.main(['run', '--no-record', '--logs', str(tmp_path)]) == 3
+    assert json.loads((tmp_path / 'run.json').read_text())['exit_code'] == 3

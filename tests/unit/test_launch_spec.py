@@ -288,3 +288,45 @@ def declared_parameters(path: Path) -> set[str]:
 @pytest.mark.parametrize('role', sorted(NODE_SOURCES))
 def test_the_launcher_knows_exactly_the_parameters_each_node_declares(role):
     assert set(ROLES[role].parameters) == declared_parameters(NODE_SOURCES[role])
+
+
+def run_id_arguments(stack: StackSpec) -> dict[str, list[str]]:
+    """``run_id:=N`` arguments of each process."""
+    return {
+        name: [a for a in args if a.startswith('run_id:=')] for name, args in argv(stack).items()
+    }
+
+
+def test_the_run_id_reaches_every_node_that_declares_it_and_no_other(tmp_path):
+    got = run_id_arguments(spec(tmp_path, record=True, bag=tmp_path / 'bag', run_id=4294967295))
+    declaring = {r for r, role in ROLES.items() if 'run_id' in role.parameters}
+    assert 'virtual_center' in declaring
+    stack = spec(tmp_path, record=True, bag=tmp_path / 'b2', run_id=7, robots_per_process=2)
+    for process in processes(stack, INSTALL):
+        expected = ['run_id:=7'] if process.role in declaring else []
+        assert [a for a in process.argv if a.startswith('run_id:=')] == expected, process.name
+    assert got['virtual_center'] == ['run_id:=4294967295']
+
+
+def test_without_a_run_id_no_node_gets_one(tmp_path):
+    got = run_id_arguments(spec(tmp_path, record=True, bag=tmp_path / 'bag'))
+    assert all(found == [] for found in got.values())
+    assert spec(tmp_path).run_id == 0
+
+
+@pytest.mark.parametrize('value', [0, -1, 2**32, True, 1.0])
+def test_a_run_id_outside_unsigned_32_bit_is_refused_naming_it(tmp_path, value):
+    with pytest.raises(ParameterError, match=rf'--run-id {value}: must be a whole number in '):
+        spec(tmp_path, run_id=value)
+
+
+def test_the_run_id_is_set_only_by_the_launcher(tmp_path):
+    with pytest.raises(ParameterError, match='run_id is not settable: .*use --run-id N'):
+        spec(tmp_path, params=['virtual_center:run_id:=5'])
+
+
+def test_a_new_run_id_is_never_zero_and_fits_32_bits():
+    from formation_ctrl.launch.spec import MAX_RUN_ID, new_run_id
+
+    ids = {new_run_id() for _ in range(200)}
+    assert all(1 <= i <= MAX_RUN_ID for i in ids) and len(ids) > 190

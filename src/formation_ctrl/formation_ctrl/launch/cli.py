@@ -23,13 +23,15 @@ from .spec import (
     DEFAULT_SERVER_PORT,
     DISCOVERY_ROLE,
     EXECUTORS,
+    MAX_RUN_ID,
     ROLES,
     NodeParam,
     ProcessSpec,
     StackSpec,
+    new_run_id,
     processes,
 )
-from .summary import read_summary
+from .summary import read_summary, write_run_record
 from .supervisor import Supervisor
 
 __all__ = ['main']
@@ -130,7 +132,30 @@ def _add_common(parser: argparse.ArgumentParser, param_help: str, role: str | No
             'static:PEER[,PEER...] (ROS_STATIC_PEERS, unicast only)',
         ),
     )
+    parser.add_argument(
+        '--run-id',
+        type=_run_id_argument,
+        metavar='N',
+        help=(
+            'the run id (1..4294967295) every node stamps its messages with and checks those it '
+            'receives against (default: a random one'
+            if role is None
+            else 'the run id (1..4294967295) the node stamps its messages with and checks those '
+            'it receives against; give every node of a run the same (default: none'
+        )
+        + '); see docs/nodes.md',
+    )
     parser.add_argument('--param', action='append', default=[], metavar='PARAM', help=param_help)
+
+
+def _run_id_argument(text: str) -> int:
+    """An argparse type: a decimal whole number (its range is StackSpec's check)."""
+    try:
+        return int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f'{text!r} is not a whole number (give 1..{MAX_RUN_ID})'
+        ) from None
 
 
 def _run_parser() -> argparse.ArgumentParser:
@@ -237,6 +262,7 @@ def _spec_options(args: argparse.Namespace) -> dict[str, object]:
         'link_loss': args.link_loss,
         'executor': args.executor,
         'discovery': args.discovery,
+        'run_id': args.run_id,
     }
 
 
@@ -244,6 +270,8 @@ def run_main(argv: Sequence[str]) -> int:
     """``run``: the whole stack; the exit code."""
     prog = PROGS['run']
     args = _run_parser().parse_args(argv)
+    if args.run_id is None:
+        args.run_id = new_run_id()
     try:
         spec = StackSpec.create(
             args.scenario,
@@ -274,11 +302,14 @@ def run_main(argv: Sequence[str]) -> int:
             else ','.join(spec.discovery.peers)
         )
     print(
-        f'{prog}: {spec.scenario.name} ({spec.mode}), robots: {ids}; logs in {logs}',
+        f'{prog}: {spec.scenario.name} ({spec.mode}), robots: {ids}; run id {spec.run_id}; '
+        f'logs in {logs}',
         file=sys.stderr,
         flush=True,
     )
+    write_run_record(spec, argv)
     result = Supervisor(procs, prog=prog).run()
+    write_run_record(spec, argv, result.code)
     _report(prog, spec, result.failed)
     return result.code
 
@@ -329,6 +360,8 @@ def node_main(role: str, argv: Sequence[str]) -> int:
             option = '--' + name.replace('_', '-')
             why = _WHY_NOT.get((role, name), f'it is an option of {_titles(roles)} only')
             return _fail(prog, f'{option} does not apply to {_title(role)}: {why}')
+    if args.run_id is not None and 'run_id' not in ROLES[role].parameters:
+        return _fail(prog, f'--run-id does not apply to {_title(role)}: it has no run_id yet')
     try:
         params = [NodeParam.parse(text, role) for text in args.param]
         spec = StackSpec.create(args.scenario, record=False, params=params, **options)  # type: ignore[arg-type]

@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 import math
+import secrets
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -49,6 +50,7 @@ __all__ = [
     'DISCOVERY_ROLE',
     'EXECUTORS',
     'GROUP_EXECUTABLE',
+    'MAX_RUN_ID',
     'ROLES',
     'Discovery',
     'NodeParam',
@@ -57,6 +59,7 @@ __all__ = [
     'StackSpec',
     'controller_groups',
     'discovery_server_process',
+    'new_run_id',
     'processes',
     'resolve_scenario',
     'ros_value',
@@ -103,11 +106,12 @@ ROLES: Mapping[str, Role] = {
     role.name: role
     for role in (
         Role('sim', 'the simulator', 'unicycle_sim', 'unicycle_sim', _names("""
-            scenario scenario_digest lockstep rate real_time_factor duration cmd_timeout deadline
+            scenario scenario_digest run_id lockstep rate real_time_factor duration cmd_timeout
+            deadline
             twist_commands contact_distance wait_for_stack wait_for_nodes startup_timeout
-            step_timeout clock_period progress_period summary""")),
+            step_timeout clock_period progress_period summary tf_rate""")),
         Role('virtual_center', 'the virtual centre', 'formation_ctrl', 'virtual_center',
-             _names('scenario scenario_digest lead_time tf_rate')),
+             _names('scenario scenario_digest run_id lead_time tf_rate')),
         Role('controller', 'the controllers', 'formation_ctrl', 'controller', _names("""
             scenario scenario_digest robot_id lockstep stale_after v_max omega_max
             link_delay_steps link_loss link_seed wait_for_neighbours status_period""")),
@@ -143,7 +147,11 @@ _FIXED_PARAMETERS: Mapping[str, str] = {
     'robot_id': 'the launcher starts one controller per robot of the scenario',
     'lockstep': 'every node of a run is in the same mode: use --lockstep',
     'use_sim_time': 'the launcher sets it (the nodes follow /clock, the simulator publishes it)',
+    'run_id': 'the launcher draws one per run and gives it to every node: use --run-id N',
 }
+
+#: Run ids are unsigned 32-bit; 0 means "no run id" (a node with run id 0 accepts any).
+MAX_RUN_ID = 2**32 - 1
 
 
 def _is_fixed(role: str, name: str) -> bool:
@@ -339,6 +347,9 @@ class StackSpec:
     robots_per_process: int = 1
     #: How the nodes discover each other (``--discovery``).
     discovery: Discovery = Discovery()  # noqa: RUF009 (frozen)
+    #: The run id every node that declares ``run_id`` gets (1..MAX_RUN_ID; 0: none, the
+    #: nodes accept messages of any run).
+    run_id: int = 0
     #: How the options were given, for error messages: field -> label (default: the option).
     labels: InitVar[Mapping[str, str] | None] = None
 
@@ -385,6 +396,7 @@ class StackSpec:
         view: bool = False,
         robots_per_process: int = 1,
         discovery: Discovery | str | None = None,
+        run_id: int | None = None,
         root: Path | None = None,
         now: float | None = None,
     ) -> StackSpec:
@@ -394,7 +406,8 @@ class StackSpec:
         scenario's key. ``bag`` defaults to ``bags/<scenario>-<YYYYmmdd-HHMMSS>`` (at ``now``,
         seconds since the epoch) and must not exist yet. ``params`` are ``NODE:NAME:=VALUE``
         texts or NodeParams; a parameter an option sets becomes that option (given both
-        ways: an error).
+        ways: an error). ``run_id``: 1..MAX_RUN_ID (None: no run id; the launcher's ``run``
+        draws one with :func:`new_run_id`).
         """
         base = repository_root() if root is None else root
         path = resolve_scenario(scenario, base)
@@ -449,6 +462,7 @@ class StackSpec:
             view=view,
             robots_per_process=robots_per_process,
             discovery=_discovery(discovery),
+            run_id=_run_id(run_id),
             labels=labels,
             **options,  # type: ignore[arg-type]
         )
@@ -508,6 +522,7 @@ def processes(
         f'scenario_digest:={spec.scenario.digest}',
     )
     sim_time = ('-p', 'use_sim_time:=true')
+    run_id = ('-p', f'run_id:={spec.run_id}') if spec.run_id else ()
     env = (('FORMATION_EXECUTOR', spec.executor),) if spec.executor else ()
 
     def make(
@@ -520,10 +535,18 @@ def processes(
         """``head``: the executable and its arguments before ``--ros-args`` (default the
         role's executable)."""
         extra = [a for p in spec.params if p.role == role for a in ('-p', f'{p.name}:={p.value}')]
+        # Only a node that declares run_id gets it (the others refuse unknown parameters).
+        ids = run_id if 'run_id' in ROLES[role].parameters else ()
         return ProcessSpec(
             name=name,
             role=role,
-            argv=(*(head or [str(ROLES[role].executable_path(lib))]), '--ros-args', *args, *extra),
+            argv=(
+                *(head or [str(ROLES[role].executable_path(lib))]),
+                '--ros-args',
+                *args,
+                *ids,
+                *extra,
+            ),
             env=(*env, *spec.discovery.env(role)),
             log=None if spec.logs is None else spec.logs / f'{name}.log',
             terminal=terminal,
@@ -570,6 +593,23 @@ def processes(
     ]  # fmt: skip
     out.append(make('sim', 'sim', args, terminal=True))
     return tuple(out)
+
+
+def new_run_id() -> int:
+    """A random run id, 1..MAX_RUN_ID (never 0, which means none)."""
+    return secrets.randbelow(MAX_RUN_ID) + 1
+
+
+def _run_id(value: int | None) -> int:
+    """``value`` checked as a ``--run-id`` (None: 0, no run id)."""
+    if value is None:
+        return 0
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_RUN_ID:
+        raise ParameterError(
+            f'--run-id {shorten(value)}: must be a whole number in 1..{MAX_RUN_ID} '
+            '(unsigned 32-bit; 0 would mean no run id)'
+        )
+    return value
 
 
 def _discovery(value: Discovery | str | None) -> Discovery:
@@ -698,6 +738,11 @@ def _check_robots_per_process(spec: StackSpec, label: str) -> None:
         raise ParameterError(f'{_given(label, k)}: must be a whole number of robots >= 1')
 
 
+def _check_run_id(spec: StackSpec, label: str) -> None:
+    if spec.run_id != 0:
+        _run_id(spec.run_id)
+
+
 def _check_wait_for(spec: StackSpec, label: str) -> None:
     for name in spec.wait_for:
         if not name.startswith('/'):
@@ -737,4 +782,5 @@ _CHECKS: Mapping[str, Callable[[StackSpec, str], None]] = {
     'executor': _check_executor,
     'wait_for': _check_wait_for,
     'robots_per_process': _check_robots_per_process,
+    'run_id': _check_run_id,
 }
