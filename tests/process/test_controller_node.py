@@ -158,7 +158,7 @@ def feed_step_zero(node: ControllerNode) -> tuple[Capture, Capture, Capture]:
     )
     for j in (1, 3):
         error = tracking_error_msg(j, 0, 0, np.array((0.1 * j, -0.2)), 0.0)
-        node.neighbour_callback(serialize_message(error))
+        node.neighbour_callback(j, serialize_message(error))
     return errors, commands, twists
 
 
@@ -215,6 +215,6 @@ def test_inputs_that_are_not_little_endian_xcdr1_are_read_through_rclpy():
     """A big-endian TrackingError (a publisher on a big-endian host) is not what
     formation_ctrl.ros.wire reads; the node falls back to rclpy's deserialization."""
     data = b'\x00\x00\x00\x00' + struct.pack(
-        '>iII6s2xIQddd', 3, 4, 6, b'world\x00', 2, 7, 0.5, -0.25, 0.125
+        '>iII6s2xII4xQddd', 3, 4, 6, b'world\x00', 2, 9, 7, 0.5, -0.25, 0.125
     )
-    assert tracking_error_of(data) == (2, 7, 3_000_000_004, 0.5, -0.25)
+    assert tracking_error_of(data) == (2, 9, 7, 3_000_000_004, 0.5, -0.25, 0.125)

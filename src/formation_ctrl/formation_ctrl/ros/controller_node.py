@@ -13,6 +13,15 @@ neighbour errors (lockstep waits; real time uses the newest at once, or waits wi
 ``wait_for_neighbours``; ``stale_after``; injected link impairment) is
 :mod:`formation_ctrl.core.neighbours`; this file only converts and logs.
 
+Trust (:mod:`formation_ctrl.core.trust`): a message on neighbour j's topic is used only if it
+says robot j, this run (``run_id``), finite values and a step within the window around the
+robot's own step; any other is dropped and counted per neighbour and reason (never stored),
+with a warning naming the reason and the value (throttled: one per topic and reason every
+:data:`DROP_LOG_PERIOD`), and the totals go out in every ControllerStatus
+(``rejected_messages``, ``stray_messages``) and in the end-of-run line. Off the step path, a
+steady 1 Hz timer lists the publishers of each neighbour's topic and names, once, any that is
+not ``<stack>/robot{j}/controller`` (an intruder: node, namespace, gid).
+
 The step path is lean (docs/benchmarks.md): odometry, references and neighbour errors are
 taken as bytes and unpacked by :mod:`formation_ctrl.ros.wire` (no message objects), and the
 error and the command go out as bytes written by it. In real time the command carries the
@@ -24,6 +33,7 @@ byte-identical.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import time
@@ -33,6 +43,7 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.serialization import deserialize_message
 
 from formation_ctrl.core.controller_core import (
@@ -55,6 +66,18 @@ from formation_ctrl.core.neighbours import (
 from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.core.timebase import step_of
 from formation_ctrl.core.trajectory import Reference
+from formation_ctrl.core.trust import (
+    KEPT_STEPS,
+    NON_FINITE,
+    REASONS,
+    ROBOT_ID,
+    RUN_ID,
+    STEP,
+    Endpoint,
+    LogThrottle,
+    NeighbourTrust,
+    intruders,
+)
 from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
 
 from . import interfaces as ifc
@@ -145,13 +168,17 @@ PARAMETERS = (
 
 #: Re-check whether anyone subscribes to cmd_vel every this many commands (0.1 s at 200 Hz).
 TWIST_CHECK_STEPS = 20
+#: At most one warning per neighbour topic and reason of a dropped message every [s].
+DROP_LOG_PERIOD = 5.0
+#: Look for intruders on the neighbours' topics every [s] of steady time.
+GRAPH_CHECK_PERIOD = 1.0
 _NS = 1_000_000_000
 _STAMP = ('header.stamp.sec', 'header.stamp.nanosec')
 _ODOMETRY = wire.ODOMETRY.reader(
     (*_STAMP, 'pose.pose.position.x', 'pose.pose.position.y', 'pose.pose.orientation.z',
      'pose.pose.orientation.w')
 )  # fmt: skip
-_ERROR = wire.TRACKING_ERROR.reader((*_STAMP, 'robot_id', 'step', 'ex', 'ey'))
+_ERROR = wire.TRACKING_ERROR.reader((*_STAMP, 'robot_id', 'run_id', 'step', 'ex', 'ey', 'theta_e'))
 _REFERENCE = wire.VIRTUAL_CENTER.reader(
     ('step', 'x', 'y', 'theta', 'dx', 'dy', 'dtheta', 'ddx', 'ddy', 'ddtheta')
 )
@@ -166,14 +193,15 @@ def odometry_of(data: bytes) -> tuple[int, float, float, float]:
     return sec * _NS + nanosec, x, y, yaw_from_quaternion(qz, qw)
 
 
-def tracking_error_of(data: bytes) -> tuple[int, int, int, float, float]:
-    """``(robot_id, step, t_ns, ex, ey [m])`` of a serialized TrackingError."""
+def tracking_error_of(data: bytes) -> tuple[int, int, int, int, float, float, float]:
+    """``(robot_id, run_id, step, t_ns, ex, ey [m], theta_e [rad])`` of a serialized
+    TrackingError."""
     try:
-        sec, nanosec, robot_id, step, ex, ey = _ERROR(data)
+        sec, nanosec, robot_id, run_id, step, ex, ey, theta_e = _ERROR(data)
     except wire.WireError:
         m = deserialize_message(data, TrackingError)
-        return m.robot_id, m.step, stamp_ns(m.header.stamp), m.ex, m.ey
-    return robot_id, step, sec * _NS + nanosec, ex, ey
+        return m.robot_id, m.run_id, m.step, stamp_ns(m.header.stamp), m.ex, m.ey, m.theta_e
+    return robot_id, run_id, step, sec * _NS + nanosec, ex, ey, theta_e
 
 
 def reference_of(data: bytes) -> tuple[int, Reference]:
@@ -226,7 +254,16 @@ class ControllerNode(StackNode):
             self.config.neighbours,
             links,
             NeighbourPolicy(p.lockstep, p.wait_for_neighbours, p.stale_after),
+            buffer_steps=KEPT_STEPS,
         )
+        self.stack_ns = stack_ns
+        #: Which neighbour messages are trusted (core.trust), and the counts of those dropped.
+        self.trust = NeighbourTrust()
+        #: The newest step of the robot's own odometry (the centre of the trusted step window).
+        self.own_step = 0
+        self.drop_log = LogThrottle(DROP_LOG_PERIOD)
+        self.neighbour_topics: dict[int, str] = {}
+        self.intruders_seen: set[tuple[str, str]] = set()
         self.period_ns = self.config.period_ns
         self.status_every = status_every(p.status_period, self.period_ns)
         self.refs: dict[int, Reference] = {}
@@ -275,13 +312,10 @@ class ControllerNode(StackNode):
             raw=True,
         )
         for j in self.config.neighbours:
-            self.create_subscription(
-                TrackingError,
-                ifc.robot_topic(ifc.TRACKING_ERROR, j, stack_ns),
-                self.neighbour_callback,
-                profile(ifc.TRACKING_ERROR),
-                raw=True,
-            )
+            self._subscribe_neighbour(j)
+        # Off the step path: who publishes on the neighbours' topics (intruders).
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(GRAPH_CHECK_PERIOD, self.graph_callback, clock=steady)
         on_change(self, PARAMETERS, lambda: self.params, self._parameters_changed)
         priority = rt_priority(os.environ)
         problem = '' if p.lockstep else use_fifo(priority)  # real time only (module doc)
@@ -305,6 +339,20 @@ class ControllerNode(StackNode):
             )
         return ifc.stack_namespace_of(namespace)
 
+    def _subscribe_neighbour(self, j: int) -> None:
+        """Take robot ``j``'s tracking errors from its topic (the topic says who sent them)."""
+        if j in self.neighbour_topics:
+            return
+        topic = ifc.robot_topic(ifc.TRACKING_ERROR, j, self.stack_ns)
+        self.neighbour_topics[j] = topic
+        self.create_subscription(
+            TrackingError,
+            topic,
+            functools.partial(self.neighbour_callback, j),
+            profile(ifc.TRACKING_ERROR),
+            raw=True,
+        )
+
     def _parameters_changed(self, params: ControllerParams) -> None:
         if params.stale_after != self.params.stale_after:
             self.neighbours.policy = dataclasses.replace(
@@ -327,10 +375,18 @@ class ControllerNode(StackNode):
 
     def odom_callback(self, data: bytes) -> None:
         t_ns, x, y, yaw = odometry_of(data)
-        self._handle_state(step_of(t_ns, self.period_ns), t_ns, x, y, yaw)
+        step = step_of(t_ns, self.period_ns)
+        if step > self.own_step:
+            self.own_step = step
+        self._handle_state(step, t_ns, x, y, yaw)
 
-    def neighbour_callback(self, data: bytes) -> None:
-        j, step, t_ns, ex, ey = tracking_error_of(data)
+    def neighbour_callback(self, j: int, data: bytes) -> None:
+        """A message on neighbour ``j``'s tracking_error topic: kept only if trusted."""
+        robot_id, run_id, step, t_ns, ex, ey, theta_e = tracking_error_of(data)
+        reason = self.trust.check(j, self.own_step, robot_id, run_id, step, ex, ey, theta_e)
+        if reason is not None:
+            self._dropped(j, reason, robot_id, run_id, step, (ex, ey, theta_e))
+            return
         arrival = self.neighbours.receive(j, step, t_ns * 1e-9, np.array((ex, ey)))
         if arrival is Arrival.IGNORED:
             return
@@ -340,6 +396,53 @@ class ControllerNode(StackNode):
             )
         if self.pending is not None:
             self._try_command(Trigger.NEIGHBOUR)
+
+    def _dropped(
+        self,
+        j: int,
+        reason: str,
+        robot_id: int,
+        run_id: int,
+        step: int,
+        values: tuple[float, float, float],
+    ) -> None:
+        """Log a dropped neighbour message (throttled per topic and reason)."""
+        if not self.drop_log.due((j, reason), time.monotonic()):
+            return
+        own = self.own_step
+        detail = {
+            ROBOT_ID: f'it says robot_id {robot_id}',
+            RUN_ID: f'it is of run {run_id}, this run is {self.trust.run_id}',
+            NON_FINITE: 'non-finite values (ex, ey, theta_e) = ({}, {}, {})'.format(*values),
+            STEP: f'step {step} is outside [{own - self.trust.window}, '
+            f'{own + self.trust.window}] around the own step {own}',
+        }[reason]
+        self.get_logger().warning(
+            f'dropped a message on {self.neighbour_topics[j]} ({reason}): {detail}; '
+            f'{self.trust.count(j, reason)} dropped for this reason so far (at most one line '
+            f'per {DROP_LOG_PERIOD:g} s per topic and reason)'
+        )
+
+    def graph_callback(self) -> None:
+        """Name every publisher of a neighbour's topic that is not that neighbour's controller
+        (once per publisher)."""
+        for j, topic in self.neighbour_topics.items():
+            expected = ifc.controller_node_name(j, self.stack_ns)
+            found = [
+                Endpoint(info.node_namespace, info.node_name, bytes(info.endpoint_gid).hex())
+                for info in self.get_publishers_info_by_topic(topic)
+            ]
+            for intruder in intruders(found, expected):
+                if (topic, intruder.gid) in self.intruders_seen:
+                    continue
+                self.intruders_seen.add((topic, intruder.gid))
+                self.get_logger().warning(
+                    f'intruder on {topic}: node {intruder.node} (namespace '
+                    f'{intruder.namespace!r}, name {intruder.name!r}, gid {intruder.gid}) '
+                    f'publishes there; only {expected} should. Its messages are checked like '
+                    'any other (robot id, run id, finite values, step window), but one that '
+                    'passes cannot be told apart'
+                )
 
     # -- the step --------------------------------------------------------------------------
     def _handle_state(self, step: int, t_ns: int, x: float, y: float, yaw: float) -> None:
@@ -404,7 +507,18 @@ class ControllerNode(StackNode):
             if self.twist_wanted:
                 twist.publish(self.write_twist(v, omega))
         if self.status_every and sample.step % self.status_every == 0:
-            self.status_pub.publish(controller_status_msg(i, sample, command, self.pending_ns))
+            trust = self.trust
+            self.status_pub.publish(
+                controller_status_msg(
+                    i,
+                    sample,
+                    command,
+                    self.pending_ns,
+                    trust.run_id,
+                    trust.rejected,
+                    trust.stray,
+                )
+            )
 
     # -- the end ---------------------------------------------------------------------------
     def report(self) -> str:
@@ -418,8 +532,25 @@ class ControllerNode(StackNode):
             f'omega_max={limits.omega_max:g} rad/s clipped {self.steps_saturated} ({share:.1f} %)'
         )
 
+    def dropped_report(self) -> str:
+        """One line on the neighbour messages dropped over the run (per neighbour and reason)."""
+        counts = self.trust.counts
+        if not counts:
+            return 'no neighbour message dropped'
+        parts = [
+            f'robot {j} {reason} {counts[(j, reason)]}'
+            for j in sorted({j for j, _ in counts})
+            for reason in REASONS
+            if (j, reason) in counts
+        ]
+        return (
+            f'dropped {self.trust.rejected} rejected and {self.trust.stray} stray messages '
+            f'({", ".join(parts)})'
+        )
+
     def on_finish(self) -> None:
-        print(f'controller {self.config.robot_id}: {self.report()}', flush=True)
+        i = self.config.robot_id
+        print(f'controller {i}: {self.report()}; {self.dropped_report()}', flush=True)
 
 
 main = main_for(ControllerNode, ifc.CONTROLLER_NODE)

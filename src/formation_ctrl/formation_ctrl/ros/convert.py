@@ -124,11 +124,20 @@ def twist_msg(command: Command) -> Twist:
 
 
 def controller_status_msg(
-    robot_id: int, sample: ErrorSample, command: Command, t_ns: int
+    robot_id: int,
+    sample: ErrorSample,
+    command: Command,
+    t_ns: int,
+    run_id: int = 0,
+    rejected: int = 0,
+    stray: int = 0,
 ) -> ControllerStatus:
-    """What robot ``robot_id``'s controller did for ``sample`` (commands, mu_i, share of V)."""
+    """What robot ``robot_id``'s controller of run ``run_id`` did for ``sample`` (commands,
+    mu_i, share of V, the safety filter's flags) and the neighbour messages it dropped so far
+    (``rejected``, and ``stray``: of another run; :mod:`formation_ctrl.core.trust`)."""
     msg = ControllerStatus(
         robot_id=robot_id,
+        run_id=run_id,
         step=sample.step,
         v=command.v,
         omega=command.omega,
@@ -139,6 +148,10 @@ def controller_status_msg(
         lyapunov_share=command.lyapunov_share,
         missing_neighbours=len(command.missing),
         saturated=command.saturated,
+        rejected_messages=rejected,
+        stray_messages=stray,
+        filtered=command.filtered,
+        fallback=command.fallback,
     )
     msg.header.stamp = time_msg(t_ns)
     msg.header.frame_id = 'world'

@@ -1,0 +1,71 @@
+"""A controller trusts a neighbour's message only as that neighbour's message of this run.
+
+A forger (tests/process/peers/forger_tracking_error.py) publishes on robot 1's topic, which
+robot 2 listens to: errors claiming robot 3, non-finite values, a burst of far-future steps
+(and, with a run id, errors of another run). The lockstep run must still equal the reference
+exactly, end normally, count every kind in robot 2's status and its end-of-run line, and name
+the forger as an intruder.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from formation_ctrl.core.reference import simulate_sampled
+from formation_ctrl.core.scenario import load_scenario
+
+from .conftest import CONFIG, PEERS
+from .test_lockstep import POSE_TOLERANCE, run_lockstep
+
+SCENARIO = 'paper_tracking_connected'
+DURATION = 3.0
+
+
+def start_forger(stack, *args: str) -> None:
+    stack.python(
+        'forger',
+        PEERS / 'forger_tracking_error.py',
+        '/robot1/tracking_error',
+        '/robot3/tracking_error',
+        '1',
+        '3',
+        *args,
+    )
+
+
+def dropped_counts(log: str) -> dict[str, int]:
+    """Robot 1's drop counts per reason from a controller's end-of-run line."""
+    line = re.search(r'dropped \d+ rejected and \d+ stray messages \((.*)\)', log)
+    assert line, log[-3000:]
+    return {m[0]: int(m[1]) for m in re.findall(r'robot 1 ([\w-]+) (\d+)', line[1])}
+
+
+def assert_equals_reference(recorder) -> None:
+    scenario = load_scenario(CONFIG / f'{SCENARIO}.yaml')
+    reference = simulate_sampled(scenario, t_end=DURATION)
+    for col, i in enumerate(scenario.robot_ids):
+        t, poses = recorder.poses(i)
+        np.testing.assert_array_equal(t, reference.t)
+        deviation = np.max(np.abs(poses - reference.poses[:, :, col]))
+        assert deviation < POSE_TOLERANCE, f'robot {i}: largest pose deviation {deviation:.3g}'
+
+
+def test_a_forger_on_a_neighbour_topic_changes_nothing_and_is_counted_and_named(stack, probe):
+    start_forger(stack)
+    recorder = run_lockstep(stack, probe, SCENARIO, DURATION, wait_for=('/test_probe', '/forger'))
+    assert_equals_reference(recorder)
+    last = recorder.messages('/robot2/status')[-1]
+    stack.stop_all()
+    log = stack.log('controller2')
+    counts = dropped_counts(log)
+    assert counts.get('robot_id', 0) > 0 and counts.get('non-finite', 0) > 0, counts
+    assert counts.get('step', 0) > 0, counts
+    assert last.rejected_messages > 0 and last.stray_messages == 0
+    assert re.search(r'intruder on /robot1/tracking_error: node /forger .*gid [0-9a-f]+', log), (
+        log[-3000:]
+    )
+    assert log.count('intruder on /robot1/tracking_error') == 1
+    assert 'dropped a message on /robot1/tracking_error (non-finite)' in log
+    assert 'intruder' not in stack.log('controller1')
