@@ -13,7 +13,7 @@ through :func:`run` (or :func:`main_for`), so there is exactly one way to
   call :meth:`StackNode.stop_requested` of every node (default: finish now; the recorder
   drains first); a second signal finishes every node at once. Then :meth:`StackNode.on_finish`
   runs while the context is still alive (a node may still publish or print its report), the
-  executor keeps spinning for :data:`LINGER` seconds (replies in flight), it is shut down
+  process waits :data:`LINGER` seconds (replies in flight; no callback runs), it is shut down
   before the nodes are destroyed (a signal-interrupted wait could otherwise hold their
   handles), and the process exits with the first non-zero code of its nodes, else 0.
 
@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import NoReturn, TypeVar
@@ -66,9 +67,10 @@ DEFAULT_EXECUTOR = 'lean'
 
 #: Longest wait of one spin slice [s]; a signal is acted on within about this time.
 SIGNAL_POLL = 0.1
-#: How long a finished process keeps spinning before its nodes are destroyed [s]: a reply or
-#: message sent by the callback that finished the run is still in flight (destroying its
-#: writer drops it; a service that ends the run lost its reply about one call in ten).
+#: How long a finished process waits, after on_finish, before its nodes are destroyed [s]: a
+#: reply or message sent by the callback that finished the run may still be in flight
+#: (destroying its writer drops it; a service that ended the run lost its reply about one call
+#: in three).
 LINGER = 0.25
 
 N = TypeVar('N', bound='StackNode')
@@ -217,8 +219,9 @@ def run(
             ex.spin_until_future_complete(finished, timeout_sec=SIGNAL_POLL)
         for node in nodes:
             node.on_finish()
-        if ex.context.ok():
-            ex.spin_until_future_complete(Future(), timeout_sec=LINGER)
+        # Not spinning: no callback may run after on_finish (the recorder has closed its
+        # bag); Fast DDS's own threads deliver what is in flight meanwhile.
+        time.sleep(LINGER)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -73,7 +73,8 @@ class SyntheticStack(StackNode):
             self.done_publishing = True
             if self.args.manifest:
                 tmp = Path(self.args.manifest + '.tmp')
-                tmp.write_text(json.dumps({'steps': self.k, 'counts': self.counts}))
+                published = {t: n for t, n in self.counts.items() if n}  # topics it used
+                tmp.write_text(json.dumps({'steps': self.k, 'counts': published}))
                 tmp.replace(self.args.manifest)
             self.get_logger().info(f'published {self.k} steps')
 
