@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter
 
 from formation_ctrl.core.controller_core import Command, ErrorSample
 from formation_ctrl.core.errors import FormationError, ParameterError
+from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.core.trajectory import DesiredState
 from formation_ctrl.ros.controller_node import TWIST_CHECK_STEPS, ControllerNode, tracking_error_of
 
@@ -91,6 +92,8 @@ def test_a_controller_outside_its_robot_namespace_is_refused_naming_the_fix(cont
         (('link_delay_steps', -1), 'link_delay_steps'),
         (('status_period', math.nan), 'status_period.*not a finite number'),
         (('stale_afterr', 1.0), 'unknown parameter.*stale_afterr'),
+        (('run_id', -1), 'run_id.*out of range'),
+        (('run_id', 2**32), 'run_id.*out of range'),
     ],
 )
 def test_a_bad_parameter_is_refused_naming_it(context, override, match):
@@ -218,3 +221,28 @@ def test_inputs_that_are_not_little_endian_xcdr1_are_read_through_rclpy():
         '>iII6s2xII4xQddd', 3, 4, 6, b'world\x00', 2, 9, 7, 0.5, -0.25, 0.125
     )
     assert tracking_error_of(data) == (2, 9, 7, 3_000_000_004, 0.5, -0.25, 0.125)
+
+
+@pytest.mark.parametrize(
+    ('own', 'sent', 'used'), [(0, 5, True), (7, 0, True), (7, 7, True), (7, 5, False)]
+)
+def test_errors_and_commands_carry_the_run_id_and_a_reference_of_another_run_is_ignored(
+    context, own, sent, used
+):
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from formation_ctrl.ros.convert import reference_to_msg
+    from formation_msgs.msg import StepCommand, TrackingError
+
+    node = controller(context, '/robot2', ('lockstep', True), ('run_id', own))
+    other = reference_to_msg(load_scenario(SCENARIO).virtual_centre.reference(0.0), 0, 0)
+    other.run_id = sent
+    node.reference_callback(serialize_message(other))
+    assert (0 in node.refs) is used
+    assert node.trust.stray == (0 if used else 1)
+    node.refs.clear()
+    errors, commands, _ = feed_step_zero(node)
+    error = deserialize_message(errors.data[0], TrackingError)
+    command = deserialize_message(commands.data[0], StepCommand)
+    assert (error.run_id, command.run_id) == (own, own)
+    node.destroy_node()

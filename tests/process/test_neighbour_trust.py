@@ -69,3 +69,27 @@ def test_a_forger_on_a_neighbour_topic_changes_nothing_and_is_counted_and_named(
     assert log.count('intruder on /robot1/tracking_error') == 1
     assert 'dropped a message on /robot1/tracking_error (non-finite)' in log
     assert 'intruder' not in stack.log('controller1')
+
+
+def test_errors_and_references_of_another_run_are_ignored_and_counted_as_strays(stack, probe):
+    start_forger(stack, '--run-id', '99')
+    recorder = run_lockstep(
+        stack,
+        probe,
+        SCENARIO,
+        DURATION,
+        wait_for=('/test_probe', '/forger'),
+        run_id=7,
+    )
+    assert_equals_reference(recorder)
+    statuses = {i: recorder.messages(f'/robot{i}/status')[-1] for i in (1, 2, 3)}
+    commands = recorder.messages('/robot2/step_cmd')
+    errors = recorder.messages('/robot2/tracking_error')
+    stack.stop_all()
+    assert {m.run_id for m in commands} == {7} and {m.run_id for m in errors} == {7}
+    assert {s.run_id for s in statuses.values()} == {7}
+    assert all(s.stray_messages > 0 for s in statuses.values()), statuses  # references
+    assert statuses[2].stray_messages > statuses[1].stray_messages  # and robot 1's errors
+    counts = dropped_counts(stack.log('controller2'))
+    assert counts.get('run_id', 0) > 0, counts
+    assert 'ignored a reference of run 99' in stack.log('controller1')

@@ -11,7 +11,8 @@ For each step k seen on WATCH it publishes, on TOPIC (robot ``OWNER``'s topic):
 * ``far-future``: once, at the first step >= 20, a burst of 200 of robot ``OWNER``'s errors of
   steps 10**9 .. 10**9 + 199;
 * ``stray`` (only with ``--run-id R``, R != 0): every 5th step, robot ``OWNER``'s error of
-  step k + 1 of run R, 5 m off.
+  step k + 1 of run R, 5 m off, and a reference of step k + 1 of run R on /virtual_center,
+  the virtual centre 5 m off (``stray-reference``).
 
 At exit it prints one line ``forged <kind> <count> ...`` (messages published per kind).
 
@@ -32,7 +33,7 @@ from rclpy.executors import SingleThreadedExecutor
 
 from formation_ctrl.ros import interfaces as ifc
 from formation_ctrl.ros.qos import profile
-from formation_msgs.msg import TrackingError
+from formation_msgs.msg import TrackingError, VirtualCenter
 
 FAR = 10**9
 
@@ -53,7 +54,16 @@ def main() -> int:
     node = rclpy.create_node('forger', context=context)
     qos = profile(ifc.TRACKING_ERROR)
     pub = node.create_publisher(TrackingError, args.topic, qos)
-    counts = {'wrong-robot': 0, 'non-finite': 0, 'far-future': 0, 'stray': 0}
+    references = node.create_publisher(
+        VirtualCenter, '/virtual_center', profile(ifc.VIRTUAL_CENTER)
+    )
+    counts = {
+        'wrong-robot': 0,
+        'non-finite': 0,
+        'far-future': 0,
+        'stray': 0,
+        'stray-reference': 0,
+    }
     burst_done = False
 
     def send(kind: str, robot_id: int, step: int, ex: float, ey: float, run_id: int = 0) -> None:
@@ -76,6 +86,10 @@ def main() -> int:
                 send('far-future', args.owner, FAR + n, 0.0, 0.0)
         if args.run_id and k % 5 == 0:
             send('stray', args.owner, k + 1, 5.0, -5.0, run_id=args.run_id)
+            ref = VirtualCenter(run_id=args.run_id, step=k + 1, x=5.0, y=5.0, dx=1.0)
+            ref.header.frame_id = 'world'
+            references.publish(ref)
+            counts['stray-reference'] += 1
 
     node.create_subscription(TrackingError, args.watch, seen, qos)
     executor = SingleThreadedExecutor(context=context)

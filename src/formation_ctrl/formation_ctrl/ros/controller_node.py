@@ -105,6 +105,11 @@ class ControllerParams:
     link_seed: int
     wait_for_neighbours: bool
     status_period: float
+    run_id: int
+
+
+#: Run ids are uint32 in the messages.
+MAX_RUN_ID = 2**32 - 1
 
 
 def _positive(value: float) -> str | None:
@@ -163,6 +168,14 @@ PARAMETERS = (
         0.05,
         'publish ControllerStatus every [s] of sim time; 0 = every step, < 0 = never',
     ),
+    Param(
+        'run_id',
+        0,
+        'run id stamped on the tracking errors and commands; references and neighbour errors '
+        'of another non-zero run id are ignored and counted (0 = none: accept any)',
+        low=0,
+        high=MAX_RUN_ID,
+    ),
 )
 
 
@@ -180,7 +193,7 @@ _ODOMETRY = wire.ODOMETRY.reader(
 )  # fmt: skip
 _ERROR = wire.TRACKING_ERROR.reader((*_STAMP, 'robot_id', 'run_id', 'step', 'ex', 'ey', 'theta_e'))
 _REFERENCE = wire.VIRTUAL_CENTER.reader(
-    ('step', 'x', 'y', 'theta', 'dx', 'dy', 'dtheta', 'ddx', 'ddy', 'ddtheta')
+    ('run_id', 'changes', 'step', 'x', 'y', 'theta', 'dx', 'dy', 'dtheta', 'ddx', 'ddy', 'ddtheta')
 )
 
 
@@ -204,15 +217,20 @@ def tracking_error_of(data: bytes) -> tuple[int, int, int, int, float, float, fl
     return robot_id, run_id, step, sec * _NS + nanosec, ex, ey, theta_e
 
 
-def reference_of(data: bytes) -> tuple[int, Reference]:
-    """``(step, Reference)`` of a serialized VirtualCenter."""
+def reference_of(data: bytes) -> tuple[int, int, int, Reference]:
+    """``(run_id, changes, step, Reference)`` of a serialized VirtualCenter."""
     try:
-        step, x, y, theta, dx, dy, dtheta, ddx, ddy, ddtheta = _REFERENCE(data)
+        run_id, changes, step, x, y, theta, dx, dy, dtheta, ddx, ddy, ddtheta = _REFERENCE(data)
     except wire.WireError:
         m = deserialize_message(data, VirtualCenter)
-        return m.step, reference_from_msg(m)
-    return step, Reference(
-        np.array((x, y)), np.array((dx, dy)), np.array((ddx, ddy)), theta, dtheta, ddtheta
+        return m.run_id, m.changes, m.step, reference_from_msg(m)
+    return (
+        run_id,
+        changes,
+        step,
+        Reference(
+            np.array((x, y)), np.array((dx, dy)), np.array((ddx, ddy)), theta, dtheta, ddtheta
+        ),
     )
 
 
@@ -258,7 +276,7 @@ class ControllerNode(StackNode):
         )
         self.stack_ns = stack_ns
         #: Which neighbour messages are trusted (core.trust), and the counts of those dropped.
-        self.trust = NeighbourTrust()
+        self.trust = NeighbourTrust(p.run_id)
         #: The newest step of the robot's own odometry (the centre of the trusted step window).
         self.own_step = 0
         self.drop_log = LogThrottle(DROP_LOG_PERIOD)
@@ -279,11 +297,11 @@ class ControllerNode(StackNode):
         i = p.robot_id
         self.write_error = wire.TRACKING_ERROR.writer(
             {'header.frame_id': ifc.WORLD_FRAME},
-            (*_STAMP, 'robot_id', 'step', 'ex', 'ey', 'theta_e'),
+            (*_STAMP, 'robot_id', 'run_id', 'step', 'ex', 'ey', 'theta_e'),
         )
         self.write_command = wire.STEP_COMMAND.writer(
             {'header.frame_id': ifc.base_link_frame(i)},
-            (*_STAMP, 'robot_id', 'step', 'v', 'omega', 'error_sent_ns', 'sent_ns'),
+            (*_STAMP, 'robot_id', 'run_id', 'step', 'v', 'omega', 'error_sent_ns', 'sent_ns'),
         )
         self.write_twist = wire.TWIST.writer({}, ('linear.x', 'angular.z'))
 
@@ -325,7 +343,7 @@ class ControllerNode(StackNode):
         self.get_logger().info(
             f'robot {p.robot_id}: neighbours {list(self.config.neighbours) or "none"}, '
             f'{"lockstep" if p.lockstep else "real time"}, period {self.period_ns * 1e-6:g} ms'
-            f'{fifo}'
+            f'{fifo}, run id {p.run_id or "none"}'
         )
 
     def _stack_namespace(self, robot_id: int) -> str:
@@ -363,7 +381,11 @@ class ControllerNode(StackNode):
 
     # -- inputs ----------------------------------------------------------------------------
     def reference_callback(self, data: bytes) -> None:
-        step, ref = reference_of(data)
+        run_id, changes, step, ref = reference_of(data)
+        own_run = self.trust.run_id
+        if run_id != own_run and run_id and own_run:
+            self._stray('a reference', run_id, step)
+            return
         refs = self.refs
         refs[step] = ref
         if len(refs) > BUFFER_STEPS:
@@ -423,6 +445,16 @@ class ControllerNode(StackNode):
             f'per {DROP_LOG_PERIOD:g} s per topic and reason)'
         )
 
+    def _stray(self, what: str, run_id: int, step: int) -> None:
+        """Count and log (throttled) ``what`` of step ``step`` of another run ``run_id``."""
+        count = self.trust.count_stray()
+        if self.drop_log.due(what, time.monotonic()):
+            self.get_logger().warning(
+                f'ignored {what} of run {run_id} (step {step}): this run is '
+                f'{self.trust.run_id}; {count} stray messages so far (at most one line per '
+                f'{DROP_LOG_PERIOD:g} s)'
+            )
+
     def graph_callback(self) -> None:
         """Name every publisher of a neighbour's topic that is not that neighbour's controller
         (once per publisher)."""
@@ -459,7 +491,14 @@ class ControllerNode(StackNode):
         ex, ey = sample.e.tolist()
         sec, nanosec = divmod(t_ns, _NS)
         data = self.write_error(
-            sec, nanosec, self.config.robot_id, step, ex, ey, float(sample.theta_e)
+            sec,
+            nanosec,
+            self.config.robot_id,
+            self.trust.run_id,
+            step,
+            ex,
+            ey,
+            float(sample.theta_e),
         )
         self.error_sent_ns = time.monotonic_ns() if self.stamped else 0
         self.error_pub.publish(data)
@@ -498,7 +537,9 @@ class ControllerNode(StackNode):
         v, omega = float(command.v), float(command.omega)
         sec, nanosec = divmod(self.pending_ns, _NS)
         sent = time.monotonic_ns() if self.stamped else 0
-        data = self.write_command(sec, nanosec, i, sample.step, v, omega, self.error_sent_ns, sent)
+        data = self.write_command(
+            sec, nanosec, i, self.trust.run_id, sample.step, v, omega, self.error_sent_ns, sent
+        )
         self.step_cmd_pub.publish(data)
         twist = self.twist_pub
         if twist is not None:
