@@ -1,6 +1,6 @@
 # Section IV-B of Sadowska et al., "Distributed Formation Control of Unicycle Robots":
 # coordination law (13)-(14) (Theorem 3.2): every C_i^e = 0, connected topology (path 1-2-3).
-# Gains read per edge as in docs/sources/paper-notes.md; c_theta = 0.5 for every robot.
+# Gains read per edge as in docs/paper.md (appendix); c_theta = 0.5 for every robot.
 # Time-varying formation: robots 1 and 3 breathe around robot 2 on the VC's y axis.
 format_version: 1           # [-] scenario file format
 name: paper_coordination_connected

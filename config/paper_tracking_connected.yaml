@@ -1,6 +1,6 @@
 # Section IV-A of Sadowska et al., "Distributed Formation Control of Unicycle Robots":
 # tracking and coordination (Theorem 3.1), connected communication topology (path 1-2-3).
-# Typos fixed as in docs/sources/paper-notes.md: l_2^d = (0.3, -0.3/sqrt(3)) (equilateral
+# Typos fixed as in docs/paper.md (appendix): l_2^d = (0.3, -0.3/sqrt(3)) (equilateral
 # triangle of side 0.6 m, centroid at the origin); gains read per robot and per edge.
 # Virtual centre: the counter-clockwise variant y = 0.5 - 3 cos(th), whose tangent direction
 # is th_vc = 0.13 t - pi/2 (the printed y = 3 cos(th) + 0.5 runs clockwise).

@@ -9,7 +9,7 @@
 # variant of paper_tracking_connected.yaml. At t = 0 the desired heading is taken on the branch
 # nearest th_vc(0) (as for every scenario), so robot 1 starts with th_e = -5.04 rad unwrapped
 # (robots 2 and 3: +0.85, +1.05 rad); heading_error: wrapped would turn it the short way.
-# Typo fixed as in docs/sources/paper-notes.md:
+# Typo fixed as in docs/paper.md (appendix):
 # l_2^d = (0.3, -0.3/sqrt(3)) (equilateral triangle of side 0.6 m, centroid at the origin).
 format_version: 1           # [-] scenario file format
 name: paper_tracking_connected_printed

@@ -2,7 +2,7 @@
 # tracking (Theorem 3.1), disconnected communication topology.
 # "Disconnected" = every coupling gain c_ij^x, c_ij^y is zero, written here as no edges at all
 # (the law is identical, and no robot needs its neighbours' errors).
-# Typos fixed as in docs/sources/paper-notes.md: l_2^d = (0.3, -0.3/sqrt(3)) (equilateral
+# Typos fixed as in docs/paper.md (appendix): l_2^d = (0.3, -0.3/sqrt(3)) (equilateral
 # triangle of side 0.6 m, centroid at the origin); gains read per robot.
 # Virtual centre: the counter-clockwise variant y = 0.5 - 3 cos(th), whose tangent direction
 # is th_vc = 0.13 t - pi/2 (the printed y = 3 cos(th) + 0.5 runs clockwise).
