@@ -22,6 +22,15 @@ with a warning naming the reason and the value (throttled: one per topic and rea
 steady 1 Hz timer lists the publishers of each neighbour's topic and names, once, any that is
 not ``<stack>/robot{j}/controller`` (an intruder: node, namespace, gid).
 
+Safety filter (a scenario with ``safety``): the controller also subscribes to every other
+robot's ``odom``. This is *sensing*, not formation communication: it stands for the range
+sensor a robot would use to see the robots near it (the formation law still uses only the
+neighbours' tracking errors), and it passes
+:func:`~formation_ctrl.core.safety.sensed_within` (own pose, the others' poses, the sensing
+radius) to the core's command. In lockstep step k is computed only once every other robot's
+pose of step k is in (so the run equals the reference simulator, which filters with the poses
+of the same step); in real time the newest pose of each is used.
+
 The step path is lean (docs/benchmarks.md): odometry, references and neighbour errors are
 taken as bytes and unpacked by :mod:`formation_ctrl.ros.wire` (no message objects), and the
 error and the command go out as bytes written by it. In real time the command carries the
@@ -63,6 +72,7 @@ from formation_ctrl.core.neighbours import (
     NeighbourPolicy,
     Trigger,
 )
+from formation_ctrl.core.safety import sensed_within
 from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.core.timebase import step_of
 from formation_ctrl.core.trajectory import Reference
@@ -259,8 +269,9 @@ class ControllerNode(StackNode):
         p = self.params
         stack_ns = self._stack_namespace(p.robot_id)
         links = LinkImpairment(p.link_delay_steps, p.link_loss, p.link_seed)
+        scenario = load_scenario(p.scenario, trusted_digest=p.scenario_digest or None)
         self.config = ControllerConfig.from_scenario(
-            load_scenario(p.scenario, trusted_digest=p.scenario_digest or None),
+            scenario,
             p.robot_id,
             p.stale_after,
             _limits(p),
@@ -282,6 +293,13 @@ class ControllerNode(StackNode):
         self.drop_log = LogThrottle(DROP_LOG_PERIOD)
         self.neighbour_topics: dict[int, str] = {}
         self.intruders_seen: set[tuple[str, str]] = set()
+        #: Safety filter sensing (not formation communication): per other robot, lockstep its
+        #: poses ``(x, y, yaw)`` by step, real time its newest ``(step, (x, y, yaw))``.
+        self.others = tuple(j for j in scenario.robot_ids if j != p.robot_id)
+        self.sensed_steps: dict[int, dict[int, tuple[float, float, float]]] = {}
+        self.sensed_newest: dict[int, tuple[int, tuple[float, float, float]]] = {}
+        self.steps_filtered = 0
+        self.steps_fallback = 0
         self.period_ns = self.config.period_ns
         self.status_every = status_every(p.status_period, self.period_ns)
         self.refs: dict[int, Reference] = {}
@@ -331,6 +349,16 @@ class ControllerNode(StackNode):
         )
         for j in self.config.neighbours:
             self._subscribe_neighbour(j)
+        if self.config.safety is not None:
+            for j in self.others:
+                self.sensed_steps[j] = {}
+                self.create_subscription(
+                    Odometry,
+                    ifc.robot_topic(ifc.ODOM, j, stack_ns),
+                    functools.partial(self.sensed_callback, j),
+                    odom_qos,
+                    raw=True,
+                )
         # Off the step path: who publishes on the neighbours' topics (intruders).
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(GRAPH_CHECK_PERIOD, self.graph_callback, clock=steady)
@@ -401,6 +429,35 @@ class ControllerNode(StackNode):
         if step > self.own_step:
             self.own_step = step
         self._handle_state(step, t_ns, x, y, yaw)
+
+    def sensed_callback(self, j: int, data: bytes) -> None:
+        """Robot ``j``'s odometry, sensed for the safety filter (module docstring)."""
+        t_ns, x, y, yaw = odometry_of(data)
+        step = step_of(t_ns, self.period_ns)
+        if self.params.lockstep:
+            poses = self.sensed_steps[j]
+            poses[step] = (x, y, yaw)
+            if len(poses) > KEPT_STEPS:
+                del poses[min(poses)]
+            if self.pending is not None and self.pending.step == step:
+                self._try_command(Trigger.NEIGHBOUR)
+        else:
+            newest = self.sensed_newest.get(j)
+            if newest is None or step >= newest[0]:
+                self.sensed_newest[j] = (step, (x, y, yaw))
+
+    def _sensed(self, step: int) -> list[tuple[int, tuple[float, float, float]]] | None:
+        """The other robots' poses for the sample of ``step``: lockstep those of ``step``
+        (None until every one is in), real time the newest heard."""
+        if not self.params.lockstep:
+            return [(j, pose) for j, (_, pose) in self.sensed_newest.items()]
+        out = []
+        for j, poses in self.sensed_steps.items():
+            pose = poses.get(step)
+            if pose is None:
+                return None
+            out.append((j, pose))
+        return out
 
     def neighbour_callback(self, j: int, data: bytes) -> None:
         """A message on neighbour ``j``'s tracking_error topic: kept only if trusted."""
@@ -510,6 +567,12 @@ class ControllerNode(StackNode):
         sample = self.pending
         if sample is None:
             return
+        safety = self.config.safety
+        others = None
+        if safety is not None:
+            others = self._sensed(sample.step)
+            if others is None:
+                return  # lockstep: a sensed pose of this step is still missing
         selection = self.neighbours.select(sample.step, sample.t, trigger)
         for j in selection.dropped:
             self.get_logger().warning(
@@ -520,7 +583,15 @@ class ControllerNode(StackNode):
         if selection.errors is None:
             return
         self.pending = None
-        command = self.core.command(sample, selection.errors)
+        if safety is not None and others is not None:
+            sensed = sensed_within(sample.pose, others, safety.sensing_radius)
+            for poses in self.sensed_steps.values():
+                poses.pop(sample.step, None)
+            command = self.core.command(sample, selection.errors, sensed)
+            self.steps_filtered += command.filtered
+            self.steps_fallback += command.fallback
+        else:
+            command = self.core.command(sample, selection.errors)
         self.steps_computed += 1
         if command.saturated:
             self.steps_saturated += 1
@@ -563,14 +634,20 @@ class ControllerNode(StackNode):
 
     # -- the end ---------------------------------------------------------------------------
     def report(self) -> str:
-        """One line on what the limits did over the run."""
+        """One line on what the limits (and the safety filter) did over the run."""
         limits = self.config.limits
+        filtered = (
+            ''
+            if self.config.safety is None
+            else f'; safety filter changed {self.steps_filtered}, fell back {self.steps_fallback}'
+        )
         if not limits.active:
-            return f'{self.steps_computed} steps computed, no actuator limits'
+            return f'{self.steps_computed} steps computed, no actuator limits{filtered}'
         share = 100.0 * self.steps_saturated / max(self.steps_computed, 1)
         return (
             f'{self.steps_computed} steps computed; limits v_max={limits.v_max:g} m/s, '
             f'omega_max={limits.omega_max:g} rad/s clipped {self.steps_saturated} ({share:.1f} %)'
+            f'{filtered}'
         )
 
     def dropped_report(self) -> str:
