@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from formation_ctrl.launch import cli
+from formation_ctrl.launch.domain import DomainCheck
 from formation_ctrl.launch.spec import ProcessSpec, StackSpec, processes
 from formation_ctrl.launch.summary import SUMMARY_KEYS
 from formation_ctrl.launch.supervisor import ExitStatus, RunResult
@@ -33,6 +34,7 @@ class FakeSupervisor:
 @pytest.fixture
 def fake(monkeypatch) -> type[FakeSupervisor]:
     monkeypatch.setattr(cli, 'Supervisor', FakeSupervisor)
+    monkeypatch.setattr(cli, 'check_domain', lambda spec: DomainCheck())
     FakeSupervisor.result = RunResult(0, False, 'sim', {})
     FakeSupervisor.started = []
     return FakeSupervisor

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from formation_ctrl.core.errors import FormationError, ParameterError, ScenarioError
 
+from .domain import check_domain, refusal
 from .spec import (
     DEFAULT_SERVER_PORT,
     DISCOVERY_ROLE,
@@ -194,6 +195,13 @@ def _run_parser() -> argparse.ArgumentParser:
         'namespace; fewer processes and DDS participants)',
     )
     parser.add_argument(
+        '--allow-shared-domain',
+        action='store_true',
+        help="start even if the ROS domain already holds another stack's nodes (by default "
+        'the launcher watches the domain for about 3 s first and refuses, exit 2: two stacks '
+        'on one domain cross-talk)',
+    )
+    parser.add_argument(
         '--view',
         action='store_true',
         help='also start the live view: markers (observer) and a Foxglove WebSocket server on '
@@ -289,6 +297,17 @@ def run_main(argv: Sequence[str]) -> int:
         _check_runnable(spec, procs)
     except (ParameterError, ScenarioError) as err:
         return _fail(prog, str(err))
+    if not args.allow_shared_domain:
+        domain = check_domain(spec)
+        if domain.found:
+            return _fail(prog, refusal(domain.found))
+        if domain.error:
+            print(
+                f'{prog}: warning: could not check the ROS domain for another stack '
+                f'({domain.error}); starting anyway',
+                file=sys.stderr,
+                flush=True,
+            )
     logs.mkdir(parents=True, exist_ok=True)
     if spec.bag is not None:
         spec.bag.parent.mkdir(parents=True, exist_ok=True)
