@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -53,14 +54,29 @@ def start_stack(
 
 
 class StackRecorder:
-    """Collects (raw) odometry, tracking errors, commands, status and perturbation events."""
+    """Collects (raw) odometry, tracking errors, commands, status and perturbation events.
 
-    def __init__(self, probe: Probe, robot_ids: tuple[int, ...], lockstep: bool) -> None:
+    ``raw`` is keyed by the topics' names in the root namespace (``/robot1/odom``); the
+    subscriptions are to those names in ``stack_ns``, or to ``renamed[name]`` (absolute) for a
+    topic remapped elsewhere.
+    """
+
+    def __init__(
+        self,
+        probe: Probe,
+        robot_ids: tuple[int, ...],
+        lockstep: bool,
+        stack_ns: str = '/',
+        renamed: Mapping[str, str] | None = None,
+    ) -> None:
         self.ids = robot_ids
         depth = 100_000
+        prefix = stack_ns.rstrip('/')
+        moved = dict(renamed or {})
 
         def raw(msg_type: type, topic: str) -> list:
-            return probe.collect(msg_type, topic, raw=True, depth=depth, transient_local=True)
+            name = moved.get(topic, prefix + topic)
+            return probe.collect(msg_type, name, raw=True, depth=depth, transient_local=True)
 
         self.raw = {}
         for i in robot_ids:
