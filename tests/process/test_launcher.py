@@ -83,6 +83,28 @@ def test_run_sh_runs_a_short_lockstep_case_writes_its_summary_and_leaves_no_proc
     assert on_domain(stack.domain_id) == []
 
 
+def test_a_recorded_run_prints_its_verdict_and_stores_it_in_the_bag_folder(stack, tmp_path):
+    bag, logs = tmp_path / 'bag', tmp_path / 'logs'
+    proc = launch(
+        stack, 'paper_coordination_connected', '--lockstep', '--duration', '1', '--bag', str(bag),
+        '--logs', str(logs), '--run-id', '31337',
+    )  # fmt: skip
+    out, _ = proc.communicate(timeout=240)
+    assert proc.returncode == 0, out
+    assert 'run id 31337' in out
+    verdict = json.loads((bag / 'verdict.json').read_text())
+    assert verdict['name'] == 'paper_coordination_connected' and verdict['samples'] > 0
+    assert verdict['timing']['mode'] == 'lockstep' and verdict['timing']['exit_code'] == 0
+    assert (bag / 'verdict.md').read_text().startswith('# Verdict: paper_coordination_connected')
+    headline = next(line for line in out.splitlines() if line.startswith('verdict '))
+    assert headline.startswith('verdict paper_coordination_connected: ')
+    assert '  timing: lockstep, 0 deadline miss(es)' in out
+    assert f'run.sh: verdict in {bag / "verdict.json"} and verdict.md' in out
+    for record in (logs / 'run.json', bag / 'run.json'):
+        assert json.loads(record.read_text())['run_id'] == 31337
+    assert on_domain(stack.domain_id) == []
+
+
 def test_run_sh_rejects_a_bad_scenario_naming_the_key_before_starting_anything(stack, tmp_path):
     bad = tmp_path / 'bad.yaml'
     text = (CONFIG / 'paper_tracking_connected.yaml').read_text()

@@ -4,6 +4,7 @@ anything starts), the single-node starts, and the end-of-run report."""
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -191,3 +192,69 @@ def test_the_run_json_keeps_a_failed_runs_exit_code(fake, tmp_path):
     fake.result = RunResult(3, False, 'sim', {})
     assert cli.main(['run', '--no-record', '--logs', str(tmp_path)]) == 3
     assert json.loads((tmp_path / 'run.json').read_text())['exit_code'] == 3
+
+
+@pytest.fixture
+def recorded(fake, monkeypatch, tmp_path):
+    """A recorded run: the fake supervisor makes the bag folder; the verdict is a stand-in
+    that records its arguments (``fake_verdict(code, out, err)`` sets what it does)."""
+    bag = tmp_path / 'bag'
+    calls = tmp_path / 'verdict-args'
+
+    class Recording(FakeSupervisor):
+        def run(self) -> RunResult:
+            if any(p.role == 'recorder' for p in FakeSupervisor.started):
+                bag.mkdir()
+            return self.result
+
+    monkeypatch.setattr(cli, 'Supervisor', Recording)
+
+    def fake_verdict(code: int, out: str = '', err: str = '') -> None:
+        script = (
+            'import sys; from pathlib import Path; '
+            f'Path({str(calls)!r}).write_text(chr(10).join(sys.argv[1:])); '
+            f'print({out!r}); print({err!r}, file=sys.stderr); sys.exit({code})'
+        )
+        monkeypatch.setattr(cli, 'VERDICT', (sys.executable, '-c', script))
+
+    return bag, calls, fake_verdict
+
+
+@pytest.mark.parametrize('run_code', [0, 3])
+def test_a_recorded_run_prints_the_verdict_of_its_bag_and_keeps_its_exit_code(
+    recorded, fake, tmp_path, capsys, run_code
+):
+    bag, calls, fake_verdict = recorded
+    fake_verdict(0, 'verdict x: converged\n  V monotone')
+    fake.result = RunResult(run_code, False, 'sim', {})
+    logs = tmp_path / 'logs'
+    assert cli.main(['run', '--bag', str(bag), '--logs', str(logs)]) == run_code
+    err = capsys.readouterr().err
+    assert 'verdict x: converged\n  V monotone\n' in err
+    assert f'run.sh: verdict in {bag / "verdict.json"} and verdict.md' in err
+    assert calls.read_text().split('\n') == [
+        str(bag), '--scenario', str(SCENARIO), '--out', str(bag)
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize('run_code', [0, 1])
+def test_a_verdict_that_cannot_be_computed_is_reported_and_changes_no_exit_code(
+    recorded, fake, tmp_path, capsys, run_code
+):
+    bag, _, fake_verdict = recorded
+    fake_verdict(1, '', 'verdict: the bag has no odometry')
+    fake.result = RunResult(run_code, False, 'sim', {})
+    assert cli.main(['run', '--bag', str(bag), '--logs', str(tmp_path / 'l')]) == run_code
+    assert 'run.sh: no verdict: verdict: the bag has no odometry (retry: python -m ' in (
+        capsys.readouterr().err
+    )
+
+
+def test_no_verdict_without_a_recording_or_after_an_interrupt(recorded, fake, tmp_path, capsys):
+    bag, calls, fake_verdict = recorded
+    fake_verdict(0, 'verdict x: converged')
+    assert cli.main(['run', '--no-record', '--logs', str(tmp_path / 'a')]) == 0
+    fake.result = RunResult(130, True, None, {})
+    assert cli.main(['run', '--bag', str(bag), '--logs', str(tmp_path / 'b')]) == 130
+    err = capsys.readouterr().err
+    assert not calls.exists() and 'run.sh: verdict' not in err and 'no verdict' not in err

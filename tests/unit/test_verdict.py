@@ -294,3 +294,26 @@ def test_the_command_line_reports_an_unreadable_run_and_bad_options(
     simulate_sampled(_scenario(KOBUKI), t_end=1.0).save(path)
     assert main([str(path), '--summary', str(bad)]) == 1
     assert 'not a JSON object' in capsys.readouterr().err
+
+
+def test_the_summary_lines_are_the_headline_then_errors_proximity_saturation_v_and_timing() -> (
+    None
+):
+    v = compute_verdict(
+        _reference(KOBUKI),
+        {'mode': 'lockstep', 'exit_code': 0, 'deadline_misses': 2, 'robot_steps': 300},
+    )
+    lines = v.summary_lines()
+    assert lines[0] == v.headline()
+    assert lines[1].startswith(f'  errors: tracking final {v.tracking.final:.3g} m, below 1 cm')
+    assert lines[2].startswith('  closest approach ')
+    assert lines[3].startswith('  saturation: largest share 0.0 %')
+    assert lines[4] == '  V monotone'
+    assert lines[5] == (
+        '  timing: lockstep, 2 deadline miss(es) of 300 robot steps, simulator exit 0'
+    )
+
+
+def test_the_summary_lines_of_a_run_that_does_not_converge_say_so() -> None:
+    lines = compute_verdict(_synthetic(errors=np.ones((101, 2, 3)))).summary_lines()
+    assert lines[1].startswith('  errors: tracking final 1.41 m, not below 1 cm to the end')

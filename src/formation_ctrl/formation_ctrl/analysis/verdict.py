@@ -326,6 +326,43 @@ class Verdict:
         issues = '; '.join(self.issues[1:] if not conv.converged else self.issues)
         return f'verdict {self.name}: {state}' + (f'; {issues}' if issues else '; no issues')
 
+    def summary_lines(self) -> list[str]:
+        """The headline, then one indented line each for the errors, the closest approach,
+        saturation, V and timing (what run.sh prints at the end of a recorded run)."""
+        lines = [self.headline()]
+        errors = '; '.join(
+            f'{c.signal} final {c.final:.3g} m, below 1 cm from {_t(c.t_1cm)}, '
+            + (f'1 mm from {_t(c.t_1mm)}' if c.t_1mm is not None else 'not below 1 mm to the end')
+            if c.converged
+            else f'{c.signal} final {c.final:.3g} m, not below 1 cm to the end'
+            for c in (self.tracking, self.coordination)
+        )
+        lines.append(f'  errors: {errors}')
+        p = self.proximity
+        if p.min_distance is not None and p.pair is not None and p.t is not None:
+            lines.append(
+                f'  closest approach {p.min_distance:.4g} m (robots {p.pair[0]}-{p.pair[1]} at '
+                f't = {p.t:.3f} s)'
+            )
+        if self.saturation_source != 'none' and self.saturation:
+            top = max(self.saturation, key=lambda r: r.share)
+            lines.append(
+                f'  saturation: largest share {100 * top.share:.1f} % (robot {top.robot}; '
+                f'{self.saturation_source})'
+            )
+        lines.append(
+            '  V monotone'
+            if self.v_monotone
+            else f'  V rose at {self.v_rise_count} sample(s) in {len(self.v_rises)} episode(s)'
+        )
+        if self.timing is not None:
+            t = self.timing
+            lines.append(
+                f'  timing: {t.mode}, {t.deadline_misses} deadline miss(es) of {t.robot_steps} '
+                f'robot steps, simulator exit {t.exit_code}'
+            )
+        return lines
+
     def to_markdown(self) -> str:
         """A readable report."""
         lines = [
@@ -916,7 +953,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FormationError, OSError) as exc:
         print(f'verdict: {exc}', file=sys.stderr)
         return 1
-    print(verdict.headline())
+    print('\n'.join(verdict.summary_lines()), flush=True)
     print(f'verdict: wrote {written[0]} and {written[1]}', file=sys.stderr)
     return 0
 

@@ -12,6 +12,7 @@ import argparse
 import dataclasses
 import importlib.util
 import os
+import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -46,6 +47,9 @@ PROGS = {
     'controller': 'controller.sh',
     'virtual_center': 'virtual_center.sh',
 }
+#: The verdict of a recorded run, under the launcher's interpreter, and its longest time [s].
+VERDICT = (sys.executable, '-m', 'formation_ctrl.analysis.verdict')
+VERDICT_TIMEOUT = 600.0
 #: Module of the executor that may not exist yet (formation_ctrl.ros.runner imports it).
 _EXECUTOR_MODULES = {'lean': 'formation_ctrl.ros.executors'}
 #: Options of a single node: the roles each applies to, and why not to the others.
@@ -69,9 +73,12 @@ _WHY_NOT = {
 
 _RUN_DESCRIPTION = """\
 Runs a whole scenario as separate ROS 2 processes: the recorder (unless --no-record), the
-virtual centre, one controller per robot and the simulator. Shows the simulator's progress,
-stops everything at the end or on Ctrl-C (the recorder last), leaves no process behind.
-Exit code: 0 success; the simulator's code if it failed (2 bad input, 3 a participant
+virtual centre, one controller per robot and the simulator. First it watches the ROS domain for
+about 3 s and refuses to start beside another stack (--allow-shared-domain). Every node gets
+the run id (printed; logs/run.json). Shows the simulator's progress, stops everything at the
+end or on Ctrl-C (the recorder last), leaves no process behind; after a recorded run it prints
+the verdict and writes verdict.json and verdict.md into the bag folder (never changing the exit
+code). Exit code: 0 success; the simulator's code if it failed (2 bad input, 3 a participant
 missing); 1 if another node died or failed while stopping; 2 bad options; 130 interrupted."""
 
 _NODE_DESCRIPTION = """\
@@ -330,6 +337,8 @@ def run_main(argv: Sequence[str]) -> int:
     result = Supervisor(procs, prog=prog).run()
     write_run_record(spec, argv, result.code)
     _report(prog, spec, result.failed)
+    if spec.record and not result.interrupted:
+        _verdict(prog, spec)
     return result.code
 
 
@@ -367,6 +376,45 @@ def _report(prog: str, spec: StackSpec, failed: Sequence[str]) -> None:
                 lines.append(f'{prog}: summary in {spec.summary}')
     if lines:
         print('\n'.join(lines), file=sys.stderr, flush=True)
+
+
+def verdict_command(spec: StackSpec) -> list[str]:
+    """The verdict of a recorded run (formation_ctrl.analysis.verdict, in a process of its
+    own: the launcher does not import the analysis), written into the bag folder."""
+    assert spec.bag is not None
+    command = [*VERDICT, str(spec.bag), '--scenario', str(spec.scenario_path)]
+    if spec.summary is not None and spec.summary.is_file():
+        command += ['--summary', str(spec.summary)]
+    return [*command, '--out', str(spec.bag)]
+
+
+def _verdict(prog: str, spec: StackSpec) -> bool:
+    """Compute and print the verdict of the recorded bag (verdict.json and verdict.md in the
+    bag folder); True if it was written. A verdict that cannot be computed is reported; it never
+    changes the run's exit code."""
+    if spec.bag is None or not spec.bag.is_dir():
+        print(f'{prog}: no verdict: no bag at {spec.bag}', file=sys.stderr, flush=True)
+        return False
+    try:
+        done = subprocess.run(
+            verdict_command(spec),
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=VERDICT_TIMEOUT,
+            check=False,
+        )
+    except (OSError, subprocess.TimeoutExpired) as err:
+        print(f'{prog}: no verdict: {err}', file=sys.stderr, flush=True)
+        return False
+    lines = done.stdout.splitlines()
+    if done.returncode != 0:
+        why = (done.stderr.strip().splitlines() or [f'exit {done.returncode}'])[-1]
+        lines.append(f'{prog}: no verdict: {why} (retry: python -m {VERDICT[-1]} {spec.bag})')
+    else:
+        lines.append(f'{prog}: verdict in {spec.bag / "verdict.json"} and verdict.md')
+    print('\n'.join(lines), file=sys.stderr, flush=True)
+    return done.returncode == 0
 
 
 def node_main(role: str, argv: Sequence[str]) -> int:
