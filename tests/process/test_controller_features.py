@@ -3,13 +3,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from formation_ctrl.core.reference import simulate_sampled
-from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.core.scenario import load_scenario, schedule_of
 
 from .conftest import CONFIG
-from .test_lockstep import POSE_TOLERANCE, run_lockstep
+from .stack_helpers import StackRecorder, run_to_end, start_stack
+from .test_lockstep import POSE_TOLERANCE, final_step, run_lockstep
 
 
 def assert_equals(recorder, reference, ids) -> None:
@@ -36,3 +39,47 @@ def test_the_safety_filter_in_lockstep_senses_the_same_poses_as_the_reference(st
         flags = np.array([(s.filtered, s.fallback) for s in statuses])
         np.testing.assert_array_equal(flags[:, 0], reference.filtered[:, col])
         np.testing.assert_array_equal(flags[:, 1], reference.fallback[:, col])
+
+
+def test_scheduled_formation_changes_in_lockstep_equal_the_reference_with_its_schedule(
+    stack, probe
+):
+    duration = 45.0
+    recorder = run_lockstep(stack, probe, 'formation_change', duration)
+    scenario = load_scenario(CONFIG / 'formation_change.yaml')
+    reference = simulate_sampled(scenario, t_end=duration)
+    assert list(reference.change_times) == [20.0, 40.0]
+    assert_equals(recorder, reference, scenario.robot_ids)
+    unchanged = simulate_sampled(dataclasses.replace(scenario, changes=()), t_end=duration)
+    assert np.max(np.abs(unchanged.poses[-1] - reference.poses[-1])) > 0.1
+
+
+def test_a_run_time_change_is_applied_by_every_controller_from_exactly_its_step(stack, probe):
+    """The virtual centre's change_formation service accepts a change at the first step it has
+    not published a reference for; the run equals the reference fed the same schedule, so
+    every controller switched at exactly that step (one step early or late is metres off the
+    1e-9 tolerance: the desired position jumps by 0.2 m there)."""
+    from formation_msgs.srv import ChangeFormation
+
+    duration = 16.0
+    path = CONFIG / 'formation_change.yaml'
+    scenario = load_scenario(path)
+    recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
+    start_stack(stack, path, scenario, lockstep=True, duration=duration, rate=4.0, run_id=11)
+    probe.wait_for(lambda: len(recorder.raw['/robot1/odom']) > 40, 60, 'the run under way')
+    request = ChangeFormation.Request(change="{offsets: {1: {x: '-0.5', y: '-0.3'}}}")
+    reply = probe.call(ChangeFormation, '/change_formation', request)
+    assert reply.success, reply.message
+    code = run_to_end(stack, probe, 120, recorder, final_step(duration, scenario.period_ns) + 1)
+    assert code == 0, stack.logs()
+    schedule = schedule_of(scenario).with_entry(reply.entry)
+    reference = simulate_sampled(scenario, t_end=duration, schedule=schedule)
+    assert_equals(recorder, reference, scenario.robot_ids)
+    before = simulate_sampled(scenario, t_end=duration)
+    k = int(reply.step)
+    assert 40 < k < len(reference.t) - 20
+    np.testing.assert_array_equal(reference.poses[: k + 1], before.poses[: k + 1])
+    assert np.max(np.abs(reference.errors[k] - before.errors[k])) > 0.1
+    stack.stop_all()
+    for i in scenario.robot_ids:
+        assert f'run-time change 1 applied (from step {k})' in stack.log(f'controller{i}')

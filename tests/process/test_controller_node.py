@@ -57,6 +57,7 @@ def test_own_topics_are_in_the_robot_namespace_and_the_others_in_the_stack_names
     assert subscriptions == {
         f'{prefix}/robot2/odom',
         f'{prefix}/virtual_center',
+        f'{prefix}/formation_changes',
         f'{prefix}/robot1/tracking_error',
         f'{prefix}/robot3/tracking_error',
     }
@@ -245,4 +246,44 @@ def test_errors_and_commands_carry_the_run_id_and_a_reference_of_another_run_is_
     error = deserialize_message(errors.data[0], TrackingError)
     command = deserialize_message(commands.data[0], StepCommand)
     assert (error.run_id, command.run_id) == (own, own)
+    node.destroy_node()
+
+
+def test_a_step_whose_reference_requires_a_change_waits_for_it_and_uses_it(context):
+    """ref(0).changes = 1: the odometry of step 0 waits until FormationChange 1 is applied
+    (and change 2, heard first, waits for 1); the error then has change 1's offset."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from formation_ctrl.core.controller_core import ControllerConfig, RobotController
+    from formation_ctrl.core.scenario import schedule_of
+    from formation_ctrl.ros import wire
+    from formation_ctrl.ros.convert import reference_to_msg
+    from formation_msgs.msg import FormationChange, TrackingError
+
+    path = str(CONFIG / 'formation_change.yaml')
+    scenario = load_scenario(path)
+    first = '{"offsets": {"2": {"x": "0.5", "y": "-0.2"}}, "step": 0}'
+    second = '{"offsets": {"2": {"x": "0.4", "y": "-0.2"}}, "step": 5}'
+    node = controller(context, '/robot2', ('scenario', path), ('lockstep', True))
+    errors = Capture()
+    node.error_pub, node.step_cmd_pub = errors, Capture()  # type: ignore[assignment]
+    ref = reference_to_msg(scenario.virtual_centre.reference(0.0), 0, 0)
+    ref.changes = 2
+    node.reference_callback(serialize_message(ref))
+    x, y, theta = scenario.robot(2).initial_pose
+    node.odom_callback(
+        wire.OdometryWriter('world', 'robot2/base_link').encode(0, x, y, theta, 0, 0)
+    )
+    node.formation_change_callback(FormationChange(index=2, step=5, entry=second))
+    assert errors.data == [] and node.changes_applied == 0
+    node.formation_change_callback(FormationChange(index=1, step=0, entry=first))
+    assert node.changes_applied == 2 and len(errors.data) == 1
+    schedule = schedule_of(scenario).with_entry(first).with_entry(second)
+    core = RobotController(ControllerConfig.from_scenario(scenario, 2, schedule=schedule))
+    expected = core.observe(0, 0.0, x, y, theta, scenario.virtual_centre.reference(0.0), 0.0)
+    error = deserialize_message(errors.data[0], TrackingError)
+    assert (error.ex, error.ey) == tuple(expected.e.tolist())
+    unchanged = RobotController(ControllerConfig.from_scenario(scenario, 2))
+    before = unchanged.observe(0, 0.0, x, y, theta, scenario.virtual_centre.reference(0.0), 0.0)
+    assert abs(before.e[0] - expected.e[0]) > 0.1
     node.destroy_node()

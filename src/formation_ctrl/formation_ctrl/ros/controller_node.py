@@ -31,6 +31,15 @@ radius) to the core's command. In lockstep step k is computed only once every ot
 pose of step k is in (so the run equals the reference simulator, which filters with the poses
 of the same step); in real time the newest pose of each is used.
 
+Formation changes: the scenario's scheduled changes are the core's segments
+(:attr:`ControllerConfig.segments`); the node subscribes to the errors of every neighbour of
+any configuration and the buffer wants those of ``neighbours_at(k)`` at step k. A change
+accepted at run time arrives on the latched ``formation_changes`` topic (index 1, 2, ...); the
+node applies them in index order (:meth:`FormationSchedule.with_entry`,
+:meth:`RobotController.reschedule`, :meth:`NeighbourBuffer.set_neighbours`, subscriptions to
+new neighbours) and computes step k only once it has applied ``ref(k).changes`` of them (the
+VirtualCenter field), so every node uses the same configuration at every step.
+
 The step path is lean (docs/benchmarks.md): odometry, references and neighbour errors are
 taken as bytes and unpacked by :mod:`formation_ctrl.ros.wire` (no message objects), and the
 error and the command go out as bytes written by it. In real time the command carries the
@@ -73,7 +82,7 @@ from formation_ctrl.core.neighbours import (
     Trigger,
 )
 from formation_ctrl.core.safety import sensed_within
-from formation_ctrl.core.scenario import load_scenario
+from formation_ctrl.core.scenario import load_scenario, schedule_of
 from formation_ctrl.core.timebase import step_of
 from formation_ctrl.core.trajectory import Reference
 from formation_ctrl.core.trust import (
@@ -87,15 +96,22 @@ from formation_ctrl.core.trust import (
     LogThrottle,
     NeighbourTrust,
     intruders,
+    same_run,
 )
-from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
+from formation_msgs.msg import (
+    ControllerStatus,
+    FormationChange,
+    StepCommand,
+    TrackingError,
+    VirtualCenter,
+)
 
 from . import interfaces as ifc
 from . import wire
 from .convert import controller_status_msg, odometry_pose, reference_from_msg, stamp_ns
 from .params import DIGEST_HELP, SCENARIO_HINT, Param, load_parameters, on_change, required
 from .qos import LATEST_QOS, profile
-from .runner import StackNode, main_for
+from .runner import EXIT_FAILED, StackNode, main_for
 from .scheduling import rt_priority, use_fifo
 
 
@@ -280,11 +296,19 @@ class ControllerNode(StackNode):
         self.core = RobotController(self.config)
         self.neighbours = NeighbourBuffer(
             p.robot_id,
-            self.config.neighbours,
+            self.config.all_neighbours,
             links,
             NeighbourPolicy(p.lockstep, p.wait_for_neighbours, p.stale_after),
             buffer_steps=KEPT_STEPS,
+            neighbours_at=self.config.neighbours_at,
         )
+        #: Formation changes: the schedule in use, the run-time changes applied (in index order)
+        #: and those received ahead of their turn; per step, the changes its reference requires
+        #: (kept only while more than those applied).
+        self.schedule = schedule_of(scenario)
+        self.changes_applied = 0
+        self.changes_ahead: dict[int, str] = {}
+        self.ref_changes: dict[int, int] = {}
         self.stack_ns = stack_ns
         #: Which neighbour messages are trusted (core.trust), and the counts of those dropped.
         self.trust = NeighbourTrust(p.run_id)
@@ -347,8 +371,14 @@ class ControllerNode(StackNode):
             profile(ifc.VIRTUAL_CENTER),
             raw=True,
         )
-        for j in self.config.neighbours:
+        for j in self.config.all_neighbours:
             self._subscribe_neighbour(j)
+        self.create_subscription(
+            FormationChange,
+            ifc.stack_topic(ifc.FORMATION_CHANGES, stack_ns),
+            self.formation_change_callback,
+            profile(ifc.FORMATION_CHANGES),
+        )
         if self.config.safety is not None:
             for j in self.others:
                 self.sensed_steps[j] = {}
@@ -416,8 +446,12 @@ class ControllerNode(StackNode):
             return
         refs = self.refs
         refs[step] = ref
+        if changes > self.changes_applied:
+            self.ref_changes[step] = changes
         if len(refs) > BUFFER_STEPS:
-            del refs[min(refs)]
+            oldest = min(refs)
+            del refs[oldest]
+            self.ref_changes.pop(oldest, None)
         if self.waiting_odom:
             waiting, self.waiting_odom = self.waiting_odom, []
             for state in waiting:
@@ -458,6 +492,56 @@ class ControllerNode(StackNode):
                 return None
             out.append((j, pose))
         return out
+
+    def formation_change_callback(self, msg: FormationChange) -> None:
+        """A run-time formation change (latched): applied in index order (module docstring)."""
+        if not same_run(self.trust.run_id, msg.run_id):
+            self._stray('a formation change', msg.run_id, msg.step)
+            return
+        index = int(msg.index)
+        if index <= self.changes_applied or index in self.changes_ahead:
+            return  # already applied or waiting (a latched message heard again)
+        self.changes_ahead[index] = msg.entry
+        applied = False
+        while self.changes_applied + 1 in self.changes_ahead:
+            n = self.changes_applied + 1
+            if not self._apply_change(n, self.changes_ahead.pop(n)):
+                return
+            applied = True
+        if applied and self.waiting_odom:
+            waiting, self.waiting_odom = self.waiting_odom, []
+            for state in waiting:
+                self._handle_state(*state)
+
+    def _apply_change(self, index: int, entry: str) -> bool:
+        """Apply run-time change ``index`` (its canonical JSON ``entry``); False if it cannot
+        be (the node fails: every node must run the same schedule)."""
+        try:
+            schedule = self.schedule.with_entry(entry, label=f'run-time change {index}')
+            self.core.reschedule(schedule)
+        except FormationError as err:
+            self.fail(EXIT_FAILED, f'robot {self.config.robot_id}: run-time change {index}: {err}')
+            return False
+        self.schedule = schedule
+        self.config = config = self.core.config
+        self.neighbours.set_neighbours(config.all_neighbours, config.neighbours_at)
+        for j in config.all_neighbours:
+            self._subscribe_neighbour(j)
+        self.changes_applied = index
+        step = schedule.changes[-1].step if schedule.changes else 0
+        self.get_logger().info(
+            f'run-time change {index} applied (from step {step}): neighbours now '
+            f'{list(config.neighbours_at(step)) or "none"}'
+        )
+        return True
+
+    def _changes_missing(self, step: int) -> bool:
+        """Whether the reference of ``step`` requires changes not applied yet."""
+        required = self.ref_changes.get(step, 0)
+        if required <= self.changes_applied:
+            self.ref_changes.pop(step, None)
+            return False
+        return True
 
     def neighbour_callback(self, j: int, data: bytes) -> None:
         """A message on neighbour ``j``'s tracking_error topic: kept only if trusted."""
@@ -536,7 +620,7 @@ class ControllerNode(StackNode):
     # -- the step --------------------------------------------------------------------------
     def _handle_state(self, step: int, t_ns: int, x: float, y: float, yaw: float) -> None:
         ref = self.refs.get(step)
-        if ref is None:
+        if ref is None or (self.ref_changes and self._changes_missing(step)):
             self.waiting_odom.append((step, t_ns, x, y, yaw))
             return
         if self.pending is not None:
