@@ -266,7 +266,7 @@ def test_a_step_whose_reference_requires_a_change_waits_for_it_and_uses_it(conte
     second = '{"offsets": {"2": {"x": "0.4", "y": "-0.2"}}, "step": 5}'
     node = controller(context, '/robot2', ('scenario', path), ('lockstep', True))
     errors = Capture()
-    node.error_pub, node.step_cmd_pub = errors, Capture()  # type: ignore[assignment]
+    node.error_pub, node.step_cmd_pub = errors, Capture()
     ref = reference_to_msg(scenario.virtual_centre.reference(0.0), 0, 0)
     ref.changes = 2
     node.reference_callback(serialize_message(ref))
