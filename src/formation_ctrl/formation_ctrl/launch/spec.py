@@ -113,7 +113,7 @@ ROLES: Mapping[str, Role] = {
         Role('virtual_center', 'the virtual centre', 'formation_ctrl', 'virtual_center',
              _names('scenario scenario_digest run_id lead_time tf_rate')),
         Role('controller', 'the controllers', 'formation_ctrl', 'controller', _names("""
-            scenario scenario_digest robot_id lockstep stale_after v_max omega_max
+            scenario scenario_digest robot_id run_id lockstep stale_after v_max omega_max
             link_delay_steps link_loss link_seed wait_for_neighbours status_period""")),
         Role('recorder', 'the recorder', 'formation_ctrl', 'recorder', _names("""
             topics scenario scenario_digest all_topics exclude discovery_period output bags_root
