@@ -83,3 +83,45 @@ def test_a_run_time_change_is_applied_by_every_controller_from_exactly_its_step(
     stack.stop_all()
     for i in scenario.robot_ids:
         assert f'run-time change 1 applied (from step {k})' in stack.log(f'controller{i}')
+
+
+def controller_statuses(arrays: list, robot_id: int) -> list:
+    """Robot ``robot_id``'s controller statuses from DiagnosticArray messages."""
+    name = f'formation/robot{robot_id}/controller'
+    return [s for a in arrays for s in a.status if s.name == name]
+
+
+def values_of(status) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_each_controller_reports_its_health_on_diagnostics_during_a_run(stack, probe):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    path = CONFIG / 'crossing_paths.yaml'
+    scenario = load_scenario(path)
+    arrays = probe.collect(DiagnosticArray, '/diagnostics')
+    recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
+    start_stack(stack, path, scenario, lockstep=True, duration=20.0, rate=5.0)
+
+    def busy(i: int) -> list:
+        return [s for s in controller_statuses(arrays, i) if int(values_of(s)['steps']) > 0]
+
+    probe.wait_for(
+        lambda: all(len(busy(i)) >= 2 for i in scenario.robot_ids), 60, 'two busy windows each'
+    )
+    assert stack.procs['sim'].poll() is None, 'the run was over before the windows came'
+    for i in scenario.robot_ids:
+        for status in busy(i):
+            values = values_of(status)
+            assert status.hardware_id == f'robot{i}'
+            assert status.level in (b'\x00', b'\x01'), status.message
+            assert 0 < float(values['step_rate [1/s]']) and float(values['window [s]']) > 0.5
+            assert int(values['rejected_messages']) == 0 == int(values['stray_messages'])
+            assert int(values['fallback_steps']) == 0
+            assert values['neighbours'] == ', '.join(
+                str(j) for j in scenario.robot_ids if abs(j - i) == 1
+            )
+    filtered = sum(int(values_of(s)['filtered_steps']) for i in (1, 2) for s in busy(i))
+    assert filtered > 0
+    run_to_end(stack, probe, 60, recorder, None)

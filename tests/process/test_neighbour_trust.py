@@ -53,10 +53,24 @@ def assert_equals_reference(recorder) -> None:
 
 
 def test_a_forger_on_a_neighbour_topic_changes_nothing_and_is_counted_and_named(stack, probe):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    arrays = probe.collect(DiagnosticArray, '/diagnostics')
     start_forger(stack)
     recorder = run_lockstep(stack, probe, SCENARIO, DURATION, wait_for=('/test_probe', '/forger'))
     assert_equals_reference(recorder)
     last = recorder.messages('/robot2/status')[-1]
+    warned = probe.wait_for(
+        lambda: [
+            s
+            for a in arrays
+            for s in a.status
+            if s.name == 'formation/robot2/controller' and 'rejected' in s.message
+        ],
+        10,
+        "robot 2's diagnostics warning of rejected messages",
+    )
+    assert warned[0].level == b'\x01', warned[0].message
     stack.stop_all()
     log = stack.log('controller2')
     counts = dropped_counts(log)

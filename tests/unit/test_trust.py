@@ -155,3 +155,26 @@ def test_a_throttled_report_goes_out_once_per_period_per_key():
     due = [throttle.due('a', t) for t in (0.0, 1.0, 4.9, 5.0, 9.9, 10.0)]
     assert due == [True, False, False, True, False, True]
     assert throttle.due('b', 1.0)
+
+
+@pytest.mark.parametrize(
+    ('fields', 'level', 'text'),
+    [
+        ({}, 0, 'OK'),
+        ({'filtered_steps': 40}, 0, 'OK'),
+        ({'rejected_messages': 3}, 1, '3 neighbour messages rejected, 0 of another run ignored'),
+        ({'stray_messages': 2}, 1, '0 neighbour messages rejected, 2 of another run ignored'),
+        ({'fallback_steps': 4}, 1, 'safety filter braked at 4 of 50 steps'),
+    ],
+)
+def test_a_controller_window_with_dropped_messages_or_a_safety_fallback_is_a_warning(
+    fields, level, text
+):
+    from formation_ctrl.ros.diagnostics import ControllerHealth, controller_status
+
+    health = ControllerHealth(2, 1.0, 50, 1.0, 0.0, (1, 3), **fields)
+    status = controller_status(health)
+    assert (status.level, status.message) == (bytes([level]), text)
+    values = {kv.key: kv.value for kv in status.values}
+    for key in ('rejected_messages', 'stray_messages', 'filtered_steps', 'fallback_steps'):
+        assert values[key] == str(fields.get(key, 0))

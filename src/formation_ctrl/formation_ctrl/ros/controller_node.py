@@ -59,6 +59,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -109,6 +110,7 @@ from formation_msgs.msg import (
 from . import interfaces as ifc
 from . import wire
 from .convert import controller_status_msg, odometry_pose, reference_from_msg, stamp_ns
+from .diagnostics import ControllerHealth, controller_status, diagnostic_array
 from .params import DIGEST_HELP, SCENARIO_HINT, Param, load_parameters, on_change, required
 from .qos import LATEST_QOS, profile
 from .runner import EXIT_FAILED, StackNode, main_for
@@ -211,6 +213,8 @@ TWIST_CHECK_STEPS = 20
 DROP_LOG_PERIOD = 5.0
 #: Look for intruders on the neighbours' topics every [s] of steady time.
 GRAPH_CHECK_PERIOD = 1.0
+#: Publish the controller's health on /diagnostics every [s] of steady time.
+DIAGNOSTICS_PERIOD = 1.0
 _NS = 1_000_000_000
 _STAMP = ('header.stamp.sec', 'header.stamp.nanosec')
 _ODOMETRY = wire.ODOMETRY.reader(
@@ -324,6 +328,10 @@ class ControllerNode(StackNode):
         self.sensed_newest: dict[int, tuple[int, tuple[float, float, float]]] = {}
         self.steps_filtered = 0
         self.steps_fallback = 0
+        #: Steps with a neighbour left out, the last step's missing neighbours, and the totals
+        #: at the start of the current /diagnostics window (at steady time ``window_start``).
+        self.steps_missing = 0
+        self.missing_now: tuple[int, ...] = ()
         self.period_ns = self.config.period_ns
         self.status_every = status_every(p.status_period, self.period_ns)
         self.refs: dict[int, Reference] = {}
@@ -392,6 +400,12 @@ class ControllerNode(StackNode):
         # Off the step path: who publishes on the neighbours' topics (intruders).
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(GRAPH_CHECK_PERIOD, self.graph_callback, clock=steady)
+        self.diagnostics_pub = self.create_publisher(
+            DiagnosticArray, ifc.DIAGNOSTICS.name, profile(ifc.DIAGNOSTICS)
+        )
+        self.window_start = time.monotonic()
+        self.window_totals = self._totals()
+        self.create_timer(DIAGNOSTICS_PERIOD, self.diagnostics_callback, clock=steady)
         on_change(self, PARAMETERS, lambda: self.params, self._parameters_changed)
         priority = rt_priority(os.environ)
         problem = '' if p.lockstep else use_fifo(priority)  # real time only (module doc)
@@ -617,6 +631,51 @@ class ControllerNode(StackNode):
                     'passes cannot be told apart'
                 )
 
+    def _totals(self) -> tuple[int, ...]:
+        """The counts a /diagnostics window takes differences of."""
+        trust = self.trust
+        return (
+            self.own_step,
+            self.steps_computed,
+            self.steps_missing,
+            self.steps_saturated,
+            self.steps_filtered,
+            self.steps_fallback,
+            trust.rejected,
+            trust.stray,
+        )
+
+    def diagnostics_callback(self) -> None:
+        """This controller's health over the last window on /diagnostics (off the step path).
+
+        Real time: the target rate is the pace of the robot's own odometry (every step the
+        simulator took should have been computed); lockstep: none (as fast as the stack goes).
+        """
+        now = time.monotonic()
+        totals = self._totals()
+        own, steps, missing, saturated, filtered, fallback, rejected, stray = (
+            a - b for a, b in zip(totals, self.window_totals, strict=True)
+        )
+        window = now - self.window_start
+        self.window_start, self.window_totals = now, totals
+        health = ControllerHealth(
+            robot_id=self.config.robot_id,
+            sim_time=self.pending_ns * 1e-9,
+            steps=steps,
+            window=window,
+            target_rate=0.0 if self.params.lockstep or window <= 0 else own / window,
+            neighbours=self.config.neighbours_at(self.own_step),
+            missing_now=self.missing_now,
+            missing_steps=missing,
+            saturated_steps=saturated,
+            rejected_messages=rejected,
+            stray_messages=stray,
+            filtered_steps=filtered,
+            fallback_steps=fallback,
+        )
+        status = controller_status(health, stack_ns=self.stack_ns)
+        self.diagnostics_pub.publish(diagnostic_array([status], self.pending_ns))
+
     # -- the step --------------------------------------------------------------------------
     def _handle_state(self, step: int, t_ns: int, x: float, y: float, yaw: float) -> None:
         ref = self.refs.get(step)
@@ -677,6 +736,9 @@ class ControllerNode(StackNode):
         else:
             command = self.core.command(sample, selection.errors)
         self.steps_computed += 1
+        if command.missing or self.missing_now:
+            self.missing_now = command.missing
+            self.steps_missing += bool(command.missing)
         if command.saturated:
             self.steps_saturated += 1
             if self.steps_saturated == 1:

@@ -29,6 +29,10 @@ neighbours          a neighbour's error missing or stale at a step   missing at 
                     of the window                                    the window
 saturation          ``saturation_warn`` [50 %] of the window's       -
                     steps saturated
+rejected messages   a neighbour message dropped in the window        -
+                    (core.trust), or one of another run
+safety fallback     the safety filter braked (no safe command within -
+                    the limits) at a step of the window
 =================== ================================================ ==========================
 
 A window without steps (the run has not started, or it is over) is reported OK with the
@@ -125,7 +129,11 @@ class ControllerHealth:
     neighbours; ``missing_now`` those whose error it could not use at its last step (missing or
     stale), ``missing_steps`` the steps of the window with any neighbour missing;
     ``saturated_steps`` the steps whose command a limit cut; ``deadline_misses`` commands it
-    published after their step's deadline (real time).
+    published after their step's deadline (real time); ``rejected_messages`` and
+    ``stray_messages`` neighbour messages (and references) dropped in the window
+    (:mod:`formation_ctrl.core.trust`: untrusted, of another run); ``filtered_steps`` and
+    ``fallback_steps`` the steps whose command the safety filter changed, or replaced by its
+    braking fallback.
     """
 
     robot_id: int
@@ -138,6 +146,10 @@ class ControllerHealth:
     missing_steps: int = 0
     saturated_steps: int = 0
     deadline_misses: int = 0
+    rejected_messages: int = 0
+    stray_messages: int = 0
+    filtered_steps: int = 0
+    fallback_steps: int = 0
 
     @property
     def step_rate(self) -> float:
@@ -291,6 +303,18 @@ def controller_status(
         )
     if h.steps and h.saturated_steps / h.steps >= th.saturation_warn:
         checks.append(Check(WARN, f'saturated at {h.saturated_steps} of {h.steps} steps'))
+    if h.rejected_messages or h.stray_messages:
+        checks.append(
+            Check(
+                WARN,
+                f'{h.rejected_messages} neighbour messages rejected, {h.stray_messages} of '
+                'another run ignored',
+            )
+        )
+    if h.fallback_steps:
+        checks.append(
+            Check(WARN, f'safety filter braked at {h.fallback_steps} of {h.steps} steps')
+        )
     robot = f'robot{int(h.robot_id)}'
     values = [('step_rate [1/s]', _number(h.step_rate)), *_record_values(h, _CONTROLLER_UNITS)]
     return status_of(
