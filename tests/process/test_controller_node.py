@@ -63,7 +63,7 @@ def test_own_topics_are_in_the_robot_namespace_and_the_others_in_the_stack_names
     }
     assert publishers == {
         f'{prefix}/robot2/{name}' for name in ('tracking_error', 'step_cmd', 'status', 'cmd_vel')
-    }
+    } | {'/diagnostics'}
     node.destroy_node()
 
 
@@ -286,4 +286,32 @@ def test_a_step_whose_reference_requires_a_change_waits_for_it_and_uses_it(conte
     unchanged = RobotController(ControllerConfig.from_scenario(scenario, 2))
     before = unchanged.observe(0, 0.0, x, y, theta, scenario.virtual_centre.reference(0.0), 0.0)
     assert abs(before.e[0] - expected.e[0]) > 0.1
+    node.destroy_node()
+
+
+@pytest.mark.parametrize('stamped', [False, True])
+def test_cmd_vel_stamped_sends_twist_stamped_with_the_state_time_in_the_base_link(
+    context, stamped
+):
+    from geometry_msgs.msg import Twist, TwistStamped
+    from rclpy.serialization import deserialize_message
+
+    node = controller(context, '/robot2', ('cmd_vel_stamped', stamped))
+    assert node.twist_pub is not None
+    assert node.twist_pub.msg_type is (TwistStamped if stamped else Twist)
+    twists = Capture(matched=1)
+    node.twist_pub, node.step_cmd_pub = twists, Capture()
+    desired = DesiredState(np.zeros(2), np.zeros(2), np.zeros(2), 0.0, 0.0, 0.0)
+    sample = ErrorSample(601, 3.005, np.zeros(3), desired, np.zeros(2), 0.0)
+    node.pending_ns = 3_005_000_000
+    node.steps_computed = 1
+    node._publish_command(sample, Command(0.5, -0.25, 0.5, -0.25, np.zeros(2), 0.0, (), False))
+    if stamped:
+        msg = deserialize_message(twists.data[0], TwistStamped)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 5_000_000)
+        assert msg.header.frame_id == 'robot2/base_link'
+        twist = msg.twist
+    else:
+        twist = deserialize_message(twists.data[0], Twist)
+    assert (twist.linear.x, twist.angular.z, twist.linear.y, twist.angular.x) == (0.5, -0.25, 0, 0)
     node.destroy_node()

@@ -7,7 +7,8 @@ offset). It subscribes to its own ``odom``, the stack's ``virtual_center`` and t
 message (step k) it publishes its ``tracking_error`` of step k; once the neighbour errors for
 step k are settled it publishes its command (``step_cmd``, which the simulator uses, and in real
 time also Twist on ``cmd_vel`` for drivers that listen to velocity commands, while one is
-matched: checked every :data:`TWIST_CHECK_STEPS` commands) and a ``status`` (every
+matched: checked every :data:`TWIST_CHECK_STEPS` commands; with ``cmd_vel_stamped``
+TwistStamped, stamped with the state's time in ``robot{i}/base_link``) and a ``status`` (every
 ``status_period``). The maths is :mod:`formation_ctrl.core.controller_core`, the choice of
 neighbour errors (lockstep waits; real time uses the newest at once, or waits with
 ``wait_for_neighbours``; ``stale_after``; injected link impairment) is
@@ -60,7 +61,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.serialization import deserialize_message
@@ -134,6 +135,7 @@ class ControllerParams:
     wait_for_neighbours: bool
     status_period: float
     run_id: int
+    cmd_vel_stamped: bool
 
 
 #: Run ids are uint32 in the messages.
@@ -204,6 +206,12 @@ PARAMETERS = (
         low=0,
         high=MAX_RUN_ID,
     ),
+    Param(
+        'cmd_vel_stamped',
+        False,
+        'real time: publish geometry_msgs/TwistStamped on cmd_vel (stamp = the state time, '
+        'frame_id = robot{i}/base_link) instead of Twist',
+    ),
 )
 
 
@@ -222,6 +230,14 @@ _ODOMETRY = wire.ODOMETRY.reader(
      'pose.pose.orientation.w')
 )  # fmt: skip
 _ERROR = wire.TRACKING_ERROR.reader((*_STAMP, 'robot_id', 'run_id', 'step', 'ex', 'ey', 'theta_e'))
+#: geometry_msgs/msg/TwistStamped (cmd_vel with ``cmd_vel_stamped``).
+TWIST_STAMPED = wire.CdrLayout(
+    'geometry_msgs/msg/TwistStamped',
+    (
+        *wire.HEADER,
+        *((f'twist.{part}.{c}', 'float64') for part in ('linear', 'angular') for c in 'xyz'),
+    ),
+)
 _REFERENCE = wire.VIRTUAL_CENTER.reader(
     ('run_id', 'changes', 'step', 'x', 'y', 'theta', 'dx', 'dy', 'dtheta', 'ddx', 'ddy', 'ddtheta')
 )
@@ -354,6 +370,11 @@ class ControllerNode(StackNode):
             (*_STAMP, 'robot_id', 'run_id', 'step', 'v', 'omega', 'error_sent_ns', 'sent_ns'),
         )
         self.write_twist = wire.TWIST.writer({}, ('linear.x', 'angular.z'))
+        self.write_twist_stamped = TWIST_STAMPED.writer(
+            {'header.frame_id': ifc.base_link_frame(i)},
+            (*_STAMP, 'twist.linear.x', 'twist.angular.z'),
+        )
+        self.twist_stamped = p.cmd_vel_stamped
 
         self.error_pub = self.create_publisher(
             TrackingError, ifc.TRACKING_ERROR.name, profile(ifc.TRACKING_ERROR)
@@ -367,7 +388,11 @@ class ControllerNode(StackNode):
         self.twist_pub = (
             None
             if p.lockstep
-            else self.create_publisher(Twist, ifc.CMD_VEL.name, profile(ifc.CMD_VEL))
+            else self.create_publisher(
+                TwistStamped if p.cmd_vel_stamped else Twist,
+                ifc.CMD_VEL.name,
+                profile(ifc.CMD_VEL),
+            )
         )
         # Real time: only the newest odometry (a backlog would feed the loop stale states).
         odom_qos = profile(ifc.ODOM) if p.lockstep else LATEST_QOS
@@ -763,7 +788,10 @@ class ControllerNode(StackNode):
             if self.steps_computed % TWIST_CHECK_STEPS == 1:
                 self.twist_wanted = twist.get_subscription_count() > 0
             if self.twist_wanted:
-                twist.publish(self.write_twist(v, omega))
+                if self.twist_stamped:
+                    twist.publish(self.write_twist_stamped(sec, nanosec, v, omega))
+                else:
+                    twist.publish(self.write_twist(v, omega))
         if self.status_every and sample.step % self.status_every == 0:
             trust = self.trust
             self.status_pub.publish(
