@@ -43,3 +43,14 @@ def test_a_zero_limit_reports_no_contact_but_still_tracks_the_closest_approach()
 def test_an_invalid_contact_distance_is_rejected(limit):
     with pytest.raises(ValueError, match='contact distance'):
         ProximityMonitor((1, 2), limit)
+
+
+def test_the_recent_closest_approach_is_that_since_the_last_take_and_then_starts_again():
+    monitor = ProximityMonitor((1, 2, 3), limit=0.0)
+    assert monitor.take_recent() == (float('inf'), None)
+    monitor.update(0.0, np.array([[0.0, 1.0, 5.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    monitor.update(0.1, np.array([[0.0, 3.0, 3.5], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert monitor.take_recent() == (0.5, (2, 3))
+    monitor.update(0.2, np.array([[0.0, 3.0, 9.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert monitor.take_recent() == (3.0, (1, 2))
+    assert monitor.closest().min_distance == 0.5

@@ -49,8 +49,9 @@ def _integrate(pose: np.ndarray, pieces: list[tuple[float, float, float, float]]
         (1, 1.0, -0.5, 0.0, (1, 1.0, -0.5, 0.0)),
         (3, 0, 2, -1, (3, 0.0, 2.0, -1.0)),
         (np.int64(2), np.float64(0.25), np.float32(0.5), np.int32(3), (2, 0.25, 0.5, 3.0)),
-        (np.uint8(1), np.float16(-1.5), 1e300, -1e-300, (1, -1.5, 1e300, -1e-300)),
+        (np.uint8(1), np.float16(-1.5), 1e3, -1e-300, (1, -1.5, 1e3, -1e-300)),
         (2, -0.0, 0.0, math.pi, (2, -0.0, 0.0, math.pi)),
+        (3, -1e3, 1e3, -100.0, (3, -1e3, 1e3, -100.0)),
     ],
 )
 def test_a_valid_perturbation_is_returned_as_plain_python_numbers(
@@ -65,11 +66,23 @@ def test_a_valid_perturbation_is_returned_as_plain_python_numbers(
     assert [type(value) for value in got] == [int, float, float, float]
 
 
-@pytest.mark.parametrize('robot_id', [0, 4, -1, 99, np.int64(7)])
+@pytest.mark.parametrize('robot_id', [4, 99, np.int64(7), np.uint32(2**32 - 1)])
 def test_an_unknown_robot_is_rejected_with_the_robots_that_exist(robot_id: object) -> None:
     with pytest.raises(
         PerturbationError,
         match=re.escape(f'unknown robot {robot_id} (this simulation has robots 1, 2, 3)'),
+    ):
+        check_perturbation(IDS, robot_id, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize('robot_id', [0, -1, 2**32, 2**32 + 1, 2**64 + 1])
+def test_a_robot_id_outside_the_unsigned_32_bit_range_is_refused_never_wrapped(
+    robot_id: int,
+) -> None:
+    """2**32 + 1 wrapped to 32 bits would be robot 1."""
+    with pytest.raises(
+        PerturbationError,
+        match=re.escape(f'robot_id={robot_id} is not a robot id: ids are unsigned 32-bit'),
     ):
         check_perturbation(IDS, robot_id, 0.0, 0.0, 0.0)
 
@@ -87,11 +100,32 @@ def test_a_robot_id_that_is_not_an_integer_is_rejected_by_value(robot_id: object
     'value', [math.nan, math.inf, -math.inf, np.float64(np.nan), np.float32(np.inf)]
 )
 def test_a_displacement_that_is_not_finite_is_rejected_by_name_and_value(
-    name: str, value: object
+    name: str, value: float
 ) -> None:
     args = {'dx': 0.0, 'dy': 0.0, 'dtheta': 0.0, name: value}
     with pytest.raises(
-        PerturbationError, match=re.escape(f'{name}={value!r} is not a finite number')
+        PerturbationError, match=re.escape(f'{name}={float(value)!r} is not a finite number')
+    ):
+        check_perturbation(IDS, 1, **args)
+
+
+@pytest.mark.parametrize(
+    ('name', 'value', 'bound'),
+    [
+        ('dx', math.nextafter(1e3, math.inf), '1000 m'),
+        ('dy', -1e300, '1000 m'),
+        ('dx', 1.7976931348623157e308, '1000 m'),
+        ('dtheta', math.nextafter(100.0, math.inf), '100 rad'),
+        ('dtheta', -1e4, '100 rad'),
+    ],
+)
+def test_a_displacement_beyond_the_range_is_rejected_by_name_and_bound(
+    name: str, value: float, bound: str
+) -> None:
+    args = {'dx': 0.0, 'dy': 0.0, 'dtheta': 0.0, name: value}
+    with pytest.raises(
+        PerturbationError,
+        match=re.escape(f'{name}={value:g} is out of range: |{name}| <= {bound}'),
     ):
         check_perturbation(IDS, 1, **args)
 

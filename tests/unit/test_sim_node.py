@@ -58,13 +58,12 @@ def make(context: Context, **overrides: object) -> UnicycleSimNode:
     )
 
 
-def test_the_table_keeps_every_historic_parameter_and_default_and_adds_summary_and_digest() -> (
-    None
-):
+def test_the_table_keeps_every_historic_parameter_and_default_and_adds_the_new_ones() -> None:
     table = {p.name: p.default for p in PARAMETERS}
     assert {n: table[n] for n in HISTORIC} == HISTORIC
-    assert set(table) - set(HISTORIC) == {'summary', 'scenario_digest'}
+    assert set(table) - set(HISTORIC) == {'summary', 'scenario_digest', 'run_id', 'tf_rate'}
     assert table['summary'] == '' and table['scenario_digest'] == ''
+    assert table['run_id'] == 0 and table['tf_rate'] == 20.0
     assert [f.name for f in dataclasses.fields(SimParams)] == [p.name for p in PARAMETERS]
     assert [p.name for p in PARAMETERS if not p.read_only] == ['progress_period']
 

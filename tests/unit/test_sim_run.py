@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any
 
 import numpy as np
@@ -266,3 +267,144 @@ def test_the_summary_of_a_real_time_run_has_its_misses_stops_and_period() -> Non
     assert s.period_ms is not None and s.period_ms.mean == pytest.approx(5.0)
     st.ever_stopped.add(3)
     assert sim.summary(S, 0, '').stopped_robots == (3,)
+
+
+# --- robot limits, stray commands, health windows, /tf steps -----------------------------------
+
+
+@functools.cache
+def limited(wheels: bool = False) -> Scenario:
+    """The tracking scenario with Kobuki-class limits (0.7 m/s, pi rad/s; optionally wheels)."""
+    data = paper_mapping('paper_tracking_connected')
+    data['limits'] = {'v_max': 0.7, 'omega_max': 'pi'}
+    if wheels:
+        data['limits']['wheels'] = {'radius': 0.035, 'track_width': 0.23, 'max_speed': 20.0}
+    return parse_scenario(data, 'limited.yaml')
+
+
+def limited_simulation(wheels: bool = False, **timing: Any) -> Simulation:
+    sc = limited(wheels)
+    args: dict[str, Any] = dict(
+        lockstep=True, rate=0.0, real_time_factor=0.0, duration=1.0, clock_period=0.05,
+        deadline=0.5, cmd_timeout=0.5,
+    )  # fmt: skip
+    args.update(timing)
+    tm = StepTiming.of(
+        period_ns=sc.period_ns, control_rate=sc.control_rate, scenario_duration=sc.duration, **args
+    )
+    return Simulation(sc, tm, 0.1)
+
+
+@pytest.mark.parametrize('wheels', [False, True])
+def test_a_command_above_the_limits_moves_the_robot_only_as_fast_as_it_can(wheels: bool) -> None:
+    sim = limited_simulation(wheels)
+    sim.start(0)
+    fast = np.array([[5.0, -0.7, 0.3], [0.1, 9.0, -0.2]])
+    b = sim.take(Step(1, fast))
+    held, acted = limited(wheels).fleet_limits().apply(fast)
+    dt = sim.timing.step_ns * 1e-9
+    np.testing.assert_array_equal(np.asarray(b.commands), held)
+    np.testing.assert_array_equal(np.asarray(b.poses), arc_step(INITIAL, held[0], held[1], dt))
+    assert abs(b.commands[0][0]) <= 0.7 and abs(b.commands[1][1]) <= np.pi
+    travelled = np.hypot(*(np.asarray(b.poses)[:2] - INITIAL[:2]))
+    assert np.all(travelled <= 0.7 * dt * (1 + 1e-12))
+    assert acted.tolist() == [True, True, False]
+    summary = sim.summary(S, 0, '')
+    assert summary.saturation is not None
+    assert (summary.saturation.steps, summary.saturation.robots) == (1, ((1, 1), (2, 1), (3, 0)))
+
+
+def test_commands_inside_the_limits_are_held_bit_for_bit_and_counted_as_not_saturated() -> None:
+    sim = limited_simulation()
+    sim.start(0)
+    inside = np.array([[0.4, -0.7, 0.0], [np.pi, 0.13, -1e-300]])
+    for _ in range(3):
+        b = sim.take(Step(sim.k + 1, inside))
+        np.testing.assert_array_equal(np.asarray(b.commands), inside)
+    assert sim.saturation.to_dict() == {'steps': 3, 'robots': {'1': 0, '2': 0, '3': 0}}
+
+
+def test_without_limits_every_step_is_counted_and_none_saturated() -> None:
+    sim = simulation()
+    sim.start(0)
+    b = take(sim, np.array([[50.0, 0.0, 0.0], [0.0, 40.0, 0.0]]))
+    assert b.commands[0][0] == 50.0 and b.commands[1][1] == 40.0
+    assert sim.saturation.steps == 1 and not sim.saturation.counts.any()
+
+
+@pytest.mark.parametrize(
+    ('own', 'theirs', 'stray'),
+    [(0, 0, False), (0, 7, False), (7, 0, False), (7, 7, False), (7, 8, True),
+     (7, 2**32 - 1, True)],
+)  # fmt: skip
+def test_a_command_of_another_run_id_is_stray_only_when_both_ids_are_set(
+    own: int, theirs: int, stray: bool
+) -> None:
+    sc = scenario()
+    tm = simulation().timing
+    sim = Simulation(sc, tm, 0.1, run_id=own)
+    answer = sim.stray(2, theirs)
+    assert (answer is not None) is stray
+    assert sim.strays == int(stray)
+
+
+def test_a_stray_robot_and_run_id_is_warned_about_once_and_counted_every_time() -> None:
+    sim = Simulation(scenario(), simulation().timing, 0.1, run_id=41)
+    first = sim.stray(2, 99)
+    assert first is not None and 'robot 2' in first and 'run 99' in first and '41' in first
+    assert sim.stray(2, 99) == '' and sim.stray(2, 99) == ''
+    assert sim.stray(3, 99)  # another robot: warned again
+    assert sim.stray(2, 98)  # another foreign run: warned again
+    assert sim.strays == 5
+    assert sim.summary(S, 0, '').stray_messages == 5
+
+
+def test_a_health_window_counts_steps_saturation_and_the_closest_approach_since_the_last() -> None:
+    from formation_ctrl.ros.diagnostics import WARN, SimulatorHealth, simulator_status
+
+    sim = limited_simulation(real_time_factor=1.0)
+    idle = sim.health(0)
+    assert (idle['steps'], idle['target_rate'], idle['saturated_steps']) == (0, 0.0, 0)
+    boundaries = [sim.start(0)]
+    for _ in range(4):
+        boundaries.append(sim.take(Step(sim.k + 1, np.array([[5.0, 0.1, 0.1], [0.0, 0.0, 0.0]]))))
+    sim.stray(1, 5)
+    window = sim.health(20 * MS)  # 4 steps of 5 ms in 20 ms: on pace
+    assert window['steps'] == 4 and window['robot_steps'] == 12 and window['window'] == 0.02
+    assert window['target_rate'] == 200.0  # paced at 1x: 200 steps per wall second
+    assert (window['saturated_steps'], window['saturated_robots']) == (4, (1,))
+    assert window['stray_messages'] == 0  # run id 0: nothing is stray
+    xs, ys = (np.array([b.poses[c] for b in boundaries]) for c in (0, 1))
+    closest = min(
+        (math.sqrt((xs[k, i] - xs[k, j]) ** 2 + (ys[k, i] - ys[k, j]) ** 2), (i + 1, j + 1))
+        for k in range(len(boundaries))
+        for i, j in ((0, 1), (0, 2), (1, 2))
+    )
+    assert (window['min_distance'], window['closest_pair']) == closest
+    assert window['waiting_for'] == (1, 2, 3)
+    status = simulator_status(SimulatorHealth(**window))
+    assert (
+        status.level == bytes([WARN]) and 'robots 1 saturated by the simulator' in status.message
+    )
+    later = sim.health(40 * MS)
+    assert (later['steps'], later['saturated_steps'], later['min_distance']) == (0, 0, np.inf)
+
+
+def test_tf_goes_out_at_step_0_and_every_tf_every_steps_and_never_at_rate_0() -> None:
+    sim = simulation(duration=0.1, tf_rate=20.0)
+    assert sim.timing.tf_every == 10
+    frames = [sim.start(0).frames] + [take(sim).frames for _ in range(20)]
+    assert [k for k, f in enumerate(frames) if f] == [0, 10, 20]
+    off = simulation(duration=0.1, tf_rate=0.0)
+    assert off.timing.tf_every == 0
+    assert not off.start(0).frames and not take(off).frames
+
+
+def test_the_first_health_window_after_the_start_runs_from_the_start() -> None:
+    sim = simulation()
+    assert sim.health(0)['steps'] == 0
+    sim.start(S)
+    take(sim)
+    take(sim)
+    first = sim.health(2 * S)
+    assert (first['steps'], first['window']) == (2, 1.0)

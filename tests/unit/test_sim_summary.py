@@ -10,17 +10,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from formation_ctrl.core.limits import SaturationCounter
 from unicycle_sim.collisions import ProximityMonitor
 from unicycle_sim.pacing import HopStats
 from unicycle_sim.stepper import PeriodStats
 from unicycle_sim.summary import FORMAT, ProximitySummary, RunSummary, write_summary
 
-#: Format 1's keys, then those format 2 added.
+#: Format 1's keys, then those format 2 added, then format 3's.
 KEYS = [
     'format', 'scenario', 'mode', 'exit_code', 'reason', 'robots', 'steps', 'sim_time',
     'wall_time', 'steps_per_second', 'real_time_factor', 'deadline_misses', 'robot_steps',
     'period_ms', 'stopped_robots', 'proximity',
     'deadline_miss_rate', 'tick_lateness_ms', 'step_delay_ms', 'hop_latency_ms',
+    'saturation', 'stray_messages',
 ]  # fmt: skip
 HOPS = HopStats(
     1800,
@@ -30,6 +32,13 @@ HOPS = HopStats(
     PeriodStats(0.3, 0.3, 1.25, 4.0),
     PeriodStats(1.1, 1.0, 3.5, 8.0),
 )
+
+
+def saturation(steps: int = 600, **counts: int) -> SaturationCounter:
+    counter = SaturationCounter((1, 2, 3))
+    for k in range(steps):
+        counter.add([k < counts.get(f'r{i}', 0) for i in (1, 2, 3)])
+    return counter
 
 
 def real_time_summary(**overrides: object) -> RunSummary:
@@ -49,16 +58,18 @@ def real_time_summary(**overrides: object) -> RunSummary:
         tick_lateness_ms=PeriodStats(0.2, 0.125, 1.5, 3.0),
         step_delay_ms=PeriodStats(0.5, 0.25, 2.75, 4.5),
         hops=HOPS,
+        saturation=saturation(r2=150),
+        stray_messages=4,
     )
     args.update(overrides)
     return RunSummary.of(**args)
 
 
-def test_the_json_has_exactly_the_keys_of_format_2_in_order_with_their_values() -> None:
+def test_the_json_has_exactly_the_keys_of_format_3_in_order_with_their_values() -> None:
     data = json.loads(real_time_summary().to_json())
-    assert list(data) == KEYS and FORMAT == 2
+    assert list(data) == KEYS and FORMAT == 3
     assert data == {
-        'format': 2,
+        'format': 3,
         'scenario': 'paper_tracking_connected',
         'mode': 'real_time',
         'exit_code': 0,
@@ -90,6 +101,12 @@ def test_the_json_has_exactly_the_keys_of_format_2_in_order_with_their_values() 
             'command_to_sim': {'mean': 0.3, 'p50': 0.3, 'p99': 1.25, 'max': 4.0},
             'round_trip': {'mean': 1.1, 'p50': 1.0, 'p99': 3.5, 'max': 8.0},
         },
+        'saturation': {
+            'steps': 600,
+            'robots': {'1': 0, '2': 150, '3': 0},
+            'share': {'1': 0.0, '2': 0.25, '3': 0.0},
+        },
+        'stray_messages': 4,
     }
 
 
@@ -114,6 +131,7 @@ def test_a_lockstep_summary_has_no_period_and_a_failed_one_its_code_and_reason()
     assert data['period_ms'] is None and data['proximity'] is None
     assert data['tick_lateness_ms'] is None and data['step_delay_ms'] is None
     assert data['hop_latency_ms'] is None and data['deadline_miss_rate'] == 0.0
+    assert data['saturation'] is None and data['stray_messages'] == 0
     assert (data['deadline_misses'], data['stopped_robots'], data['robot_steps']) == (0, [], 8)
     assert data['steps_per_second'] == 8.0 and data['real_time_factor'] == pytest.approx(0.04)
 
@@ -175,7 +193,7 @@ def test_the_summary_is_written_as_json_and_replaces_an_older_file(tmp_path: Pat
 
 def test_a_string_path_is_accepted(tmp_path: Path) -> None:
     write_summary(str(tmp_path / 's.json'), real_time_summary())
-    assert json.loads((tmp_path / 's.json').read_text())['format'] == 2
+    assert json.loads((tmp_path / 's.json').read_text())['format'] == 3
 
 
 def test_a_failed_write_leaves_the_old_file_whole_and_no_temporary_file(
@@ -216,6 +234,9 @@ def test_the_closing_log_lines_report_timing_proximity_and_real_time_steps() -> 
         'deadline was held one step longer)',
         'schedule: steps ticked p50 0.125 ms, p99 1.500 ms, max 3.000 ms after their due time, '
         'taken p50 0.250 ms, p99 2.750 ms, max 4.500 ms after it',
+        "robot limits: the simulator saturated commands outside the robots' limits: robot 2 in "
+        '150 (25.0 %) of 600 steps',
+        'ignored 4 StepCommands of another run id (another stack on this ROS domain?)',
         'hop latency p50/p99 [ms]: odometry -> error 0.400/1.500, error -> command 0.200/1.000, '
         'command -> simulator 0.300/1.250, round trip 1.000/3.500 (1800 commands, 1700 with the '
         "controllers' stamps)",
@@ -225,7 +246,12 @@ def test_the_closing_log_lines_report_timing_proximity_and_real_time_steps() -> 
 def test_without_the_controllers_stamps_the_hop_line_gives_the_round_trip_only() -> None:
     lockstep_hops = HopStats(8, 0, None, None, None, PeriodStats(1.0, 0.75, 2.0, 2.5))
     summary = real_time_summary(
-        period_ms=None, tick_lateness_ms=None, step_delay_ms=None, hops=lockstep_hops
+        period_ms=None,
+        tick_lateness_ms=None,
+        step_delay_ms=None,
+        hops=lockstep_hops,
+        saturation=None,
+        stray_messages=0,
     )
     assert summary.log_lines(0.1)[2:] == [
         "hop latency p50/p99 [ms]: round trip 0.750/2.000 (8 commands, 0 with the controllers' "
@@ -240,12 +266,20 @@ def test_without_contact_or_period_the_closing_lines_say_so_or_leave_the_line_ou
         tick_lateness_ms=None,
         step_delay_ms=None,
         hops=None,
+        saturation=saturation(),
+        stray_messages=0,
     )
     assert summary.log_lines(0.25)[1:] == [
         'proximity: closest approach 0.400 m (robots 1 and 3 at t = 2.000 s); no pair closer '
         'than 0.25 m'
     ]
     bare = real_time_summary(
-        period_ms=None, proximity=None, tick_lateness_ms=None, step_delay_ms=None, hops=None
+        period_ms=None,
+        proximity=None,
+        tick_lateness_ms=None,
+        step_delay_ms=None,
+        hops=None,
+        saturation=None,
+        stray_messages=0,
     )
     assert len(bare.log_lines(0.1)) == 1

@@ -22,6 +22,7 @@ from unicycle_sim.stepper import (
     RealTimeStepper,
     Step,
     StepTiming,
+    every_steps,
 )
 
 MS = 1_000_000
@@ -530,3 +531,33 @@ def test_the_stepper_records_every_tick_for_the_statistics() -> None:
         s.tick(now)
     stats = s.period_stats()
     assert stats is not None and (stats.mean, stats.max) == pytest.approx((5.5, 6.0))
+
+
+@pytest.mark.parametrize(
+    ('rate', 'step_ns', 'every'),
+    [
+        (20.0, PERIOD, 10),
+        (0.0, PERIOD, 0),
+        (1e6, PERIOD, 1),
+        (30.0, PERIOD, 7),
+        (1.0, 20 * MS, 50),
+    ],
+)
+def test_a_rate_of_sim_time_is_the_nearest_whole_number_of_steps_at_least_one(
+    rate: float, step_ns: int, every: int
+) -> None:
+    assert every_steps(rate, step_ns, 'tf_rate') == every
+
+
+@pytest.mark.parametrize('rate', [math.nan, -1.0, math.inf, 1e-300])
+def test_an_unusable_tf_rate_is_a_parameter_error_naming_it(rate: float) -> None:
+    with pytest.raises(ParameterError, match='parameter tf_rate: invalid value'):
+        timing(tf_rate=rate)
+
+
+def test_the_tf_decimation_is_of_sim_time_in_both_modes() -> None:
+    assert timing(lockstep=True, tf_rate=20.0).tf_every == 10
+    assert timing(rate=100.0, tf_rate=20.0).tf_every == 5
+    assert timing(rate=50.0, tf_rate=100.0).tf_every == 1  # at most every step
+    assert timing(rate=1000.0, tf_rate=20.0).tf_every == 50
+    assert timing().tf_every == 0

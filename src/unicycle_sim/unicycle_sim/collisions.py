@@ -41,7 +41,8 @@ class ProximityMonitor:
 
     Distances are computed pair by pair in Python floats with :func:`pairwise_distances`'
     operations (the same values): for the few robots of a run that is several times cheaper
-    than numpy's calls.
+    than numpy's calls. Besides the run's records, the closest approach since the last
+    :meth:`take_recent` is kept (a health window's).
     """
 
     def __init__(self, robot_ids: Sequence[int], limit: float) -> None:
@@ -59,6 +60,9 @@ class ProximityMonitor:
             (int(a), int(b), self.contacts[(self.ids[a], self.ids[b])])
             for a, b in zip(rows, cols, strict=True)
         ]
+        #: The closest approach [m] since the last :meth:`take_recent`, and its pair.
+        self.recent_min = math.inf
+        self.recent_pair: tuple[int, int] | None = None
 
     def update(self, t: float, poses: ArrayLike | Sequence[Sequence[float]]) -> list[Contact]:
         """Record the poses ``(3, N)`` (an array, or rows of floats) at time t [s]; return the
@@ -68,6 +72,7 @@ class ProximityMonitor:
         else:
             xs, ys = poses[0], poses[1]  # type: ignore[index]
         limit = self.limit
+        recent = self.recent_min
         started = []
         for a, b, c in self._pairs:
             dx = xs[a] - xs[b]
@@ -76,6 +81,9 @@ class ProximityMonitor:
             if dist < c.min_distance:
                 c.min_distance = dist
                 c.min_time = t
+            if dist < recent:
+                recent = dist
+                self.recent_pair = c.pair
             close = dist < limit
             if close:
                 c.steps_in_contact += 1
@@ -83,7 +91,15 @@ class ProximityMonitor:
                     c.episodes += 1
                     started.append(c)
             c.in_contact = close
+        self.recent_min = recent
         return started
+
+    def take_recent(self) -> tuple[float, tuple[int, int] | None]:
+        """The closest approach [m] since the previous call (inf: none measured) and its pair;
+        starts the next window."""
+        out = (self.recent_min, self.recent_pair)
+        self.recent_min, self.recent_pair = math.inf, None
+        return out
 
     def closest(self) -> Contact | None:
         """The pair that came closest over the run (None with fewer than two robots)."""

@@ -22,6 +22,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from formation_ctrl.core.kinematics import SERIES_BELOW
+from formation_ctrl.core.perturbation import (
+    PerturbationRangeError,
+    check_displacement,
+    check_robot_id,
+)
 from unicycle_sim.errors import PerturbationError
 
 __all__ = ['Fleet', 'Rows', 'arc_step_lists', 'check_perturbation']
@@ -62,28 +67,20 @@ def check_perturbation(
 ) -> tuple[int, float, float, float]:
     """Validate a displacement request; return it as ``(robot_id, dx, dy, dtheta)``.
 
-    Raises :class:`PerturbationError` naming the offending value: an unknown robot, or a
-    displacement that is not a finite real number.
+    The range is :mod:`formation_ctrl.core.perturbation`'s (the perturb client's): the robot id
+    an unsigned 32-bit integer (never wrapped), then one of ``robot_ids``, then finite numbers
+    with ``|dx|, |dy| <= MAX_SHIFT`` [m] and ``|dtheta| <= MAX_TURN`` [rad]. Raises
+    :class:`PerturbationError` naming the first offending value.
     """
-    if isinstance(robot_id, bool) or not isinstance(robot_id, int | np.integer):
-        raise PerturbationError(f'robot_id={robot_id!r} is not an integer')
-    if int(robot_id) not in robot_ids:
-        known = ', '.join(str(i) for i in robot_ids)
-        raise PerturbationError(f'unknown robot {robot_id} (this simulation has robots {known})')
-    values = []
-    for name, value in (('dx', dx), ('dy', dy), ('dtheta', dtheta)):
-        if isinstance(value, bool) or not isinstance(
-            value, int | float | np.integer | np.floating
-        ):
-            raise PerturbationError(f'{name}={value!r} is not a number')
-        try:
-            number = float(value)
-        except OverflowError:
-            raise PerturbationError(f'{name}={value!r} is too large for a float') from None
-        if not math.isfinite(number):
-            raise PerturbationError(f'{name}={value!r} is not a finite number')
-        values.append(float(value))
-    return int(robot_id), values[0], values[1], values[2]
+    try:
+        robot = check_robot_id(robot_id)
+        if robot not in robot_ids:
+            known = ', '.join(str(i) for i in robot_ids)
+            raise PerturbationError(f'unknown robot {robot} (this simulation has robots {known})')
+        checked = check_displacement(robot, dx, dy, dtheta)
+    except PerturbationRangeError as err:
+        raise PerturbationError(str(err)) from err
+    return checked.robot_id, checked.dx, checked.dy, checked.dtheta
 
 
 class Fleet:

@@ -10,9 +10,15 @@ to ROS; the run itself is pure code:
   step k in, paced if ``real_time_factor`` > 0, ``step_timeout``) or real time (wall-clock
   pace on an absolute schedule, ``deadline``, ``cmd_timeout``);
 * :mod:`unicycle_sim.simulation`: the fleet, displacements (scheduled, or requested on
-  /perturb, at the next step boundary), proximity, the watchdog, the hop latencies
-  (:mod:`unicycle_sim.pacing`) and the end-of-run :mod:`~unicycle_sim.summary` (JSON to
-  ``summary``).
+  /perturb, at the next step boundary), the robots' limits, proximity, the watchdog, the hop
+  latencies (:mod:`unicycle_sim.pacing`), the health windows and the end-of-run
+  :mod:`~unicycle_sim.summary` (JSON to ``summary``).
+
+Off the step path: /tf (``world -> robot{i}/base_link`` of every robot, stamped with the sim
+time of the state) goes out after the step's odometry and /clock, every ``tf_rate`` [Hz of sim
+time] in both modes (a viewer's rate; 0 = never) and only while someone subscribes;
+/diagnostics (:mod:`formation_ctrl.ros.diagnostics`) at 1 Hz of wall time. StepCommands whose
+``run_id`` is not the simulator's (both non-zero) are ignored and counted.
 
 The step path is lean (docs/benchmarks.md): odometry goes out as bytes written by
 :mod:`formation_ctrl.ros.wire` (no message objects), StepCommands are taken as bytes and
@@ -29,11 +35,13 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -44,6 +52,7 @@ from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.ros import interfaces as ifc
 from formation_ctrl.ros import wire
 from formation_ctrl.ros.convert import stamp_ns, time_msg
+from formation_ctrl.ros.diagnostics import SimulatorHealth, diagnostic_array, simulator_status
 from formation_ctrl.ros.params import (
     DIGEST_HELP,
     SCENARIO_HINT,
@@ -61,8 +70,10 @@ from formation_ctrl.ros.runner import (
     main_for,
 )
 from formation_ctrl.ros.scheduling import rt_priority, tighten_timer_slack, use_fifo
+from formation_ctrl.ros.tf import RobotFrames
 from formation_msgs.msg import PerturbationEvent, StepCommand
 from formation_msgs.srv import Perturb
+from tf2_msgs.msg import TFMessage
 from unicycle_sim import gate
 from unicycle_sim.simulation import Boundary, Simulation
 from unicycle_sim.stepper import Step, StepTiming
@@ -90,6 +101,8 @@ class SimParams:
     clock_period: float
     progress_period: float
     summary: str
+    run_id: int
+    tf_rate: float
 
 
 def _below_one(value: float) -> str | None:
@@ -103,7 +116,7 @@ def _in_a_directory(value: str) -> str | None:
 DAY = 86400.0
 #: The StepCommand fields the simulator reads, in message order.
 _COMMAND = wire.STEP_COMMAND.reader(
-    ('header.stamp.sec', 'header.stamp.nanosec', 'robot_id', 'step', 'v', 'omega',
+    ('header.stamp.sec', 'header.stamp.nanosec', 'robot_id', 'run_id', 'step', 'v', 'omega',
      'error_sent_ns', 'sent_ns')
 )  # fmt: skip
 _CLOCK = wire.CLOCK.writer({}, ('clock.sec', 'clock.nanosec'))
@@ -111,23 +124,38 @@ _CLOCK = wire.CLOCK.writer({}, ('clock.sec', 'clock.nanosec'))
 _SOON_NS = 1000
 
 
-def command_fields(data: bytes) -> tuple[int, int, int, float, float, int, int]:
-    """``(stamp_ns, robot_id, step, v, omega, error_sent_ns, sent_ns)`` of a serialized
+#: Wall period [s] of /diagnostics.
+DIAGNOSTICS_PERIOD = 1.0
+#: The /perturb service's QoS: reliable, volatile (a client's requests are volatile) and deep,
+#: so that a burst of requests (thousands, from several clients at once) is queued and every
+#: one answered instead of overflowing rmw's default depth of 10 (issue 11; no profile of
+#: formation_ctrl.ros.qos is volatile and deep). The replies share the depth.
+PERTURB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10_000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+
+def command_fields(data: bytes) -> tuple[int, int, int, int, float, float, int, int]:
+    """``(stamp_ns, robot_id, run_id, step, v, omega, error_sent_ns, sent_ns)`` of a serialized
     StepCommand (rclpy deserializes what :mod:`formation_ctrl.ros.wire` cannot read)."""
     try:
-        sec, nanosec, robot_id, step, v, omega, error_sent, sent = _COMMAND(data)
+        sec, nanosec, robot_id, run_id, step, v, omega, error_sent, sent = _COMMAND(data)
     except wire.WireError:
         m = deserialize_message(data, StepCommand)
         return (
             stamp_ns(m.header.stamp),
             m.robot_id,
+            m.run_id,
             m.step,
             m.v,
             m.omega,
             m.error_sent_ns,
             m.sent_ns,
         )
-    return sec * 1_000_000_000 + nanosec, robot_id, step, v, omega, error_sent, sent
+    return sec * 1_000_000_000 + nanosec, robot_id, run_id, step, v, omega, error_sent, sent
 
 
 # fmt: off
@@ -159,6 +187,10 @@ PARAMETERS = (
           0.0, DAY, read_only=False),
     Param('summary', '', 'write the end-of-run summary JSON to this file; empty = none',
           check=_in_a_directory),
+    Param('run_id', 0, "this run's id (the launcher's); StepCommands of another run id are "
+          'ignored and counted; 0 = none: take any', 0, 2**32 - 1),
+    Param('tf_rate', 20.0, '/tf (world -> robot{i}/base_link) every [Hz of sim time], only '
+          'while subscribed; 0 = never', 0.0, 1e6),
 )
 # fmt: on
 
@@ -174,9 +206,9 @@ class UnicycleSimNode(StackNode):
             period_ns=sc.period_ns, control_rate=sc.control_rate, scenario_duration=sc.duration,
             lockstep=p.lockstep, rate=p.rate, real_time_factor=p.real_time_factor,
             duration=p.duration, clock_period=p.clock_period, deadline=p.deadline,
-            cmd_timeout=p.cmd_timeout,
+            cmd_timeout=p.cmd_timeout, tf_rate=p.tf_rate,
         )  # fmt: skip
-        self.sim = Simulation(sc, tm, p.contact_distance)
+        self.sim = Simulation(sc, tm, p.contact_distance, p.run_id)
         self.ids = sc.robot_ids
         waits = gate.wait_list(p.wait_for_nodes, self.ids, stack=p.wait_for_stack)
         self.gate = gate.StartupGate(waits, int(p.startup_timeout * 1e9))
@@ -220,7 +252,17 @@ class UnicycleSimNode(StackNode):
         self.odom_out = [
             (self.odom_pubs[i], w) for i, w in zip(self.ids, self.odom_writers, strict=True)
         ]
-        self.create_service(Perturb, ifc.PERTURB.name, self.perturb_callback)
+        self.frames = RobotFrames(self.ids)
+        self.tf_pub = (
+            self.create_publisher(TFMessage, ifc.TF.name, profile(ifc.TF)) if tm.tf_every else None
+        )
+        self.diagnostics_pub = self.create_publisher(
+            DiagnosticArray, ifc.DIAGNOSTICS.name, profile(ifc.DIAGNOSTICS)
+        )
+        self.create_timer(DIAGNOSTICS_PERIOD, self.diagnostics_callback, clock=self.steady)
+        self.create_service(
+            Perturb, ifc.PERTURB.name, self.perturb_callback, qos_profile=PERTURB_QOS
+        )
         self.gate_since = self._now()
         self.gate_timer = self.create_timer(0.02, self.gate_callback, clock=self.steady)
         self.progress_timer: Timer | None = None
@@ -316,7 +358,13 @@ class UnicycleSimNode(StackNode):
         now = self._now()
         if not self.running:
             return
-        stamp, robot_id, step, v, omega, error_sent, sent = command_fields(data)
+        stamp, robot_id, run_id, step, v, omega, error_sent, sent = command_fields(data)
+        if run_id != self.sim.run_id:
+            stray = self.sim.stray(robot_id, run_id)
+            if stray is not None:
+                if stray:
+                    self.get_logger().warning(stray)
+                return
         self.sim.hops.command(robot_id, stamp, error_sent, sent, now)
         if not self.params.lockstep:
             self._real_time_command(robot_id, v, omega, step, now)
@@ -417,6 +465,8 @@ class UnicycleSimNode(StackNode):
         # After the odometry: it is what the controllers wait for.
         if b.clock:
             self._publish_clock(b.t_ns)
+        if b.frames and self.tf_pub is not None and self.tf_pub.get_subscription_count():
+            self.tf_pub.publish(self.frames.fill(b.poses, b.t_ns))
         for c in b.contacts:
             self.get_logger().warning(
                 f'contact: robots {c.pair[0]} and {c.pair[1]} are {c.min_distance:.3f} m apart '
@@ -441,6 +491,13 @@ class UnicycleSimNode(StackNode):
         return response
 
     # -- supervision and the end -----------------------------------------------------------
+    def diagnostics_callback(self) -> None:
+        health = SimulatorHealth(**self.sim.health(self._now()))
+        status = simulator_status(health, stack_ns=self.get_namespace())
+        self.diagnostics_pub.publish(
+            diagnostic_array([status], self.sim.k * self.sim.timing.step_ns)
+        )
+
     def progress_callback(self) -> None:
         if self.running:
             self.get_logger().info(self.sim.progress(self._now()))

@@ -6,16 +6,25 @@ with :meth:`Simulation.start` (step 0), and every :class:`~unicycle_sim.stepper.
 step policy (``barrier`` in lockstep, ``stepper`` in real time) hands out is taken with
 :meth:`Simulation.take`. Each boundary first applies the displacements due at that step, then
 records the poses for the proximity report, so what goes out is the state the controllers see.
+
+A robot never moves faster than it can: every step's commands go through the scenario's robot
+limits (``scenario.fleet_limits().apply``, after the controllers' own saturation, as the
+sampled-data reference simulator does: a no-op on commands already inside them, so lockstep
+stays equal to the reference), and the steps in which they acted are counted per robot
+(``saturation``). StepCommands stamped with another run's id are ignored and counted
+(:meth:`Simulation.stray`); :meth:`Simulation.health` gives the counts of a /diagnostics window.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_ctrl.core.limits import SaturationCounter
 from formation_ctrl.core.scenario import Scenario
 from unicycle_sim.collisions import Contact, ProximityMonitor
 from unicycle_sim.errors import PerturbationError
@@ -36,7 +45,8 @@ class Boundary:
     commands held over the step that led here [m/s, rad/s], each a tuple of N floats in
     ``robot_ids`` order (``np.asarray`` gives the ``(3, N)`` and ``(2, N)`` arrays); ``clock``:
     /clock goes out at this step; ``displaced``: each displacement applied and the pose ``(3,)``
-    it gave; ``contacts``: contact episodes that started at this step.
+    it gave; ``contacts``: contact episodes that started at this step; ``frames``: /tf goes out
+    at this step.
     """
 
     k: int
@@ -46,6 +56,7 @@ class Boundary:
     clock: bool
     displaced: tuple[tuple[Displacement, NDArray[np.float64]], ...]
     contacts: tuple[Contact, ...]
+    frames: bool = False
 
 
 @dataclass(frozen=True)
@@ -60,15 +71,28 @@ class Reply:
 
 
 class Simulation:
-    """The robots of ``scenario`` stepped on ``timing``'s grid (see the module docstring)."""
+    """The robots of ``scenario`` stepped on ``timing``'s grid (see the module docstring).
 
-    def __init__(self, scenario: Scenario, timing: StepTiming, contact_distance: float) -> None:
+    ``run_id`` is this run's id (0: none, every StepCommand is taken).
+    """
+
+    def __init__(
+        self, scenario: Scenario, timing: StepTiming, contact_distance: float, run_id: int = 0
+    ) -> None:
         self.scenario = scenario
         self.timing = timing
         self.ids = scenario.robot_ids
         poses = [[r.initial_pose[c] for r in scenario.robots] for c in range(3)]
         self.fleet = Fleet(self.ids, poses)
         self.proximity = ProximityMonitor(self.ids, contact_distance)
+        #: The robots' limits, applied to every step's commands, and the steps they acted in.
+        self.limits = scenario.fleet_limits()
+        self.saturation = SaturationCounter(self.ids)
+        self._inside = np.zeros(len(self.ids), dtype=bool)
+        self.run_id = int(run_id)
+        #: StepCommands of another run (ignored), and the (robot, run id) pairs seen so far.
+        self.strays = 0
+        self._stray_sources: set[tuple[int, int]] = set()
         self.perturbations = PerturbationQueue(scenario.perturbation_steps(timing.step_ns))
         #: The lockstep policy (idle in real time).
         self.barrier = LockstepBarrier(
@@ -88,6 +112,9 @@ class Simulation:
         self.k = 0
         self.started_at: int | None = None
         self.ended_at: int | None = None
+        #: Where the current health window started: wall time [ns], step, misses, saturated
+        #: robot-steps, strays (None: at the first :meth:`health`; the start starts one).
+        self._window: tuple[int, int, int, NDArray[np.int64], int] | None = None
 
     @property
     def started(self) -> bool:
@@ -113,13 +140,37 @@ class Simulation:
         """Sim time starts (t = 0) at wall time ``now``: the boundary of step 0."""
         self.started_at = int(now)
         self.barrier.start(now)
+        self._window = (int(now), 0, 0, self.saturation.counts.copy(), self.strays)
         return self._boundary()
 
     def take(self, step: Step) -> Boundary:
-        """Hold ``step.commands`` over one step: the boundary of step ``step.k``."""
-        self.fleet.step(step.commands, self.timing.step_ns * 1e-9)
+        """Hold ``step.commands`` over one step, each saturated into its robot's limits: the
+        boundary of step ``step.k``."""
+        commands = step.commands
+        if self.limits.active:
+            commands, acted = self.limits.apply(commands)
+            self.saturation.add(acted)
+        else:
+            self.saturation.add(self._inside)
+        self.fleet.step(commands, self.timing.step_ns * 1e-9)
         self.k = step.k
         return self._boundary()
+
+    def stray(self, robot_id: int, run_id: int) -> str | None:
+        """None if a StepCommand of ``robot_id`` stamped ``run_id`` is of this run (the same
+        id, or either is 0); else it is counted (to be ignored) and the answer is a warning
+        the first time this robot sends this foreign id, '' after."""
+        if run_id == self.run_id or not run_id or not self.run_id:
+            return None
+        self.strays += 1
+        source = (int(robot_id), int(run_id))
+        if source in self._stray_sources:
+            return ''
+        self._stray_sources.add(source)
+        return (
+            f'robot {robot_id}: ignoring StepCommands of run {run_id} (this run is '
+            f'{self.run_id}): another stack on this ROS domain? (warned once per run id)'
+        )
 
     def end(self, now: int) -> None:
         """The run ends at wall time ``now`` (the first call counts)."""
@@ -189,6 +240,42 @@ class Simulation:
             f'not in the graph: {", ".join(absent()) or "nobody (alive but silent)"}'
         )
 
+    def health(self, now: int) -> dict[str, Any]:
+        """The window since the previous call (or the start, or the first call) to wall time
+        ``now`` [ns] as the keyword arguments of
+        :class:`formation_ctrl.ros.diagnostics.SimulatorHealth` (``target_rate`` 0 in lockstep
+        flat out; ``waiting_for`` in lockstep only)."""
+        misses, saturated = self.stepper.misses, self.saturation.counts.copy()
+        start = self._window or (int(now), self.k, misses, saturated, self.strays)
+        self._window = (int(now), self.k, misses, saturated, self.strays)
+        at, k, missed, counted, strays = start
+        tm = self.timing
+        pace = tm.real_time_factor * 1e9 / (tm.period_ns if tm.lockstep else tm.step_ns)
+        steps = self.k - k
+        closest, pair = self.proximity.take_recent()
+        cut = saturated - counted
+        waiting: tuple[int, ...] = ()
+        waited = 0.0
+        if tm.lockstep and self.started and not self.complete and self.barrier.pace_due is None:
+            waiting, waited = tuple(self.barrier.missing()), self.barrier.waited(now) * 1e-9
+        return {
+            'sim_time': self.t,
+            'steps': steps,
+            'window': (int(now) - at) * 1e-9,
+            'target_rate': pace if self.started and not self.complete else 0.0,
+            'robot_steps': steps * len(self.ids),
+            'deadline_misses': misses - missed,
+            'min_distance': closest,
+            'closest_pair': pair,
+            'contact_distance': self.proximity.limit,
+            'stopped_robots': tuple(sorted(self.stepper.stopped)),
+            'waiting_for': waiting,
+            'waiting_time': waited,
+            'saturated_steps': int(cut.sum()),
+            'saturated_robots': tuple(i for i, n in zip(self.ids, cut, strict=True) if n),
+            'stray_messages': self.strays - strays,
+        }
+
     def summary(self, now: int, exit_code: int, reason: str) -> RunSummary:
         """The run so far (or to its end) as a :class:`RunSummary`."""
         real_time = not self.timing.lockstep
@@ -208,6 +295,8 @@ class Simulation:
             tick_lateness_ms=PeriodStats.of_ns(self.stepper.lateness) if real_time else None,
             step_delay_ms=PeriodStats.of_ns(self.stepper.lags) if real_time else None,
             hops=self.hops.stats(),
+            saturation=self.saturation,
+            stray_messages=self.strays,
         )
 
     def _boundary(self) -> Boundary:
@@ -226,4 +315,5 @@ class Simulation:
             self.k % self.timing.clock_every == 0,
             displaced,
             contacts,
+            bool(self.timing.tf_every) and self.k % self.timing.tf_every == 0,
         )

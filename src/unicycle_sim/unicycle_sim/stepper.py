@@ -40,6 +40,7 @@ __all__ = [
     'RealTimeStepper',
     'Step',
     'StepTiming',
+    'every_steps',
 ]
 
 
@@ -49,9 +50,9 @@ class StepTiming:
 
     ``step_ns`` is one simulator step: the control period ``period_ns`` in lockstep,
     ``1/rate`` in real time; the run of ``duration`` [s] ends after ``final_step`` steps;
-    /clock goes out every ``clock_every`` steps. Real time: ``deadline_ns`` is how long
-    [wall ns] a due step waits for missing commands, ``cmd_timeout_ns`` how long [wall ns] a
-    robot may stay silent.
+    /clock goes out every ``clock_every`` steps, /tf every ``tf_every`` steps (0: never).
+    Real time: ``deadline_ns`` is how long [wall ns] a due step waits for missing commands,
+    ``cmd_timeout_ns`` how long [wall ns] a robot may stay silent.
     """
 
     lockstep: bool
@@ -63,6 +64,7 @@ class StepTiming:
     real_time_factor: float
     deadline_ns: int
     cmd_timeout_ns: int
+    tf_every: int = 0
 
     @classmethod
     def of(
@@ -78,11 +80,13 @@ class StepTiming:
         clock_period: float,
         deadline: float,
         cmd_timeout: float,
+        tf_rate: float = 0.0,
     ) -> StepTiming:
         """The timing of a run from the scenario and the node's parameters [s, Hz].
 
-        ``rate`` 0 means the control rate, ``duration`` 0 the scenario's. Raises
-        :class:`ParameterError` naming the parameter whose value cannot be used.
+        ``rate`` 0 means the control rate, ``duration`` 0 the scenario's. ``tf_rate`` [Hz of
+        sim time] is how often /tf goes out, in both modes (0: never; at most every step).
+        Raises :class:`ParameterError` naming the parameter whose value cannot be used.
         """
         rate = rate or control_rate
         duration = duration or scenario_duration
@@ -99,6 +103,7 @@ class StepTiming:
             ('clock_period', clock_period, clock_period >= 0.0 and math.isfinite(clock_period)),
             ('deadline', deadline, 0.0 <= deadline < 1.0),
             ('cmd_timeout', cmd_timeout, cmd_timeout >= 0.0 and math.isfinite(cmd_timeout)),
+            ('tf_rate', tf_rate, tf_rate >= 0.0 and math.isfinite(tf_rate)),
         ):
             if not ok:
                 raise ParameterError(f'parameter {name}: invalid value {value!r}')
@@ -114,7 +119,20 @@ class StepTiming:
             deadline_ns=int(deadline * step_ns / max(real_time_factor, 1e-9)),
             # floor: an integer wait d exceeds the timeout x [ns] exactly when d > floor(x).
             cmd_timeout_ns=math.floor(cmd_timeout * 1e9),
+            tf_every=every_steps(tf_rate, step_ns, 'tf_rate'),
         )
+
+
+def every_steps(rate: float, step_ns: int, name: str) -> int:
+    """Every how many steps of ``step_ns`` [ns] something ``rate`` times per second of sim time
+    goes out: the nearest whole number, at least 1 (at most every step); 0 for ``rate`` 0.
+    Raises :class:`ParameterError` naming ``name`` for a rate too small to count in steps."""
+    if rate == 0:
+        return 0
+    steps = 1e9 / (rate * step_ns)
+    if not steps < 2**53:
+        raise ParameterError(f'parameter {name}: invalid value {rate!r} (too small)')
+    return max(1, round(steps))
 
 
 @dataclass(frozen=True)

@@ -2,13 +2,16 @@
 
 Written at the end of every run, complete, failed or interrupted, to the path of the node's
 ``summary`` parameter; launchers and benchmarks read it instead of parsing log lines. The
-keys (format 2) are the fields of :class:`RunSummary`, with ``format`` first; ``period_ms``,
+keys (format 3) are the fields of :class:`RunSummary`, with ``format`` first; ``period_ms``,
 ``tick_lateness_ms`` and ``step_delay_ms`` are null in lockstep (no schedule), ``proximity``
 null when no pair was ever measured. Every duration is ``{"mean", "p50", "p99", "max"}`` [ms
 of wall time] (:class:`~unicycle_sim.pacing.PeriodStats`) or null when nothing was measured.
 
 Format 2 added ``deadline_miss_rate``, ``tick_lateness_ms``, ``step_delay_ms`` and
-``hop_latency_ms`` to format 1's keys, which keep their meaning.
+``hop_latency_ms`` to format 1's keys, which keep their meaning. Format 3 added
+``saturation`` (:class:`SaturationSummary`: the steps in which the simulator saturated a
+robot's command into its limits) and ``stray_messages`` (StepCommands of another run id,
+ignored).
 """
 
 from __future__ import annotations
@@ -21,13 +24,47 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from formation_ctrl.core.limits import SaturationCounter
 from unicycle_sim.collisions import ProximityMonitor
 from unicycle_sim.pacing import HopStats, PeriodStats
 
-__all__ = ['FORMAT', 'ProximitySummary', 'RunSummary', 'write_summary']
+__all__ = ['FORMAT', 'ProximitySummary', 'RunSummary', 'SaturationSummary', 'write_summary']
 
 #: Version of the summary's layout; a change of keys or meanings increments it.
-FORMAT = 2
+FORMAT = 3
+
+
+@dataclass(frozen=True)
+class SaturationSummary:
+    """Of ``steps`` taken, the steps in which the simulator's limits changed each robot's
+    command (``robots``: (robot id, steps) in robot order): commands that arrived outside the
+    robot's limits (the controllers saturate first, so in a stack with the scenario's limits
+    these stay 0)."""
+
+    steps: int
+    robots: tuple[tuple[int, int], ...]
+
+    @classmethod
+    def of(cls, counter: SaturationCounter) -> SaturationSummary:
+        return cls(
+            int(counter.steps),
+            tuple(
+                (int(i), int(n)) for i, n in zip(counter.robot_ids, counter.counts, strict=True)
+            ),
+        )
+
+    def share(self, steps: int) -> float:
+        """Saturated steps / steps (0 before the first step)."""
+        return steps / self.steps if self.steps else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{'steps': K, 'robots': {'1': n_1, ...}, 'share': {'1': n_1 / K, ...}}`` (the
+        keys of :meth:`SaturationCounter.to_dict` and the shares)."""
+        return {
+            'steps': self.steps,
+            'robots': {str(i): n for i, n in self.robots},
+            'share': {str(i): self.share(n) for i, n in self.robots},
+        }
 
 
 @dataclass(frozen=True)
@@ -79,7 +116,9 @@ class RunSummary:
     how late after its due time each step was ticked, ``step_delay_ms`` how long after it
     each step was taken (with any wait for late commands). ``hops`` the latency of each hop
     of a step (:class:`~unicycle_sim.pacing.HopStats`; the split into hops in real time
-    only, when the controllers share the simulator's clock).
+    only, when the controllers share the simulator's clock). ``saturation`` the steps in which
+    the simulator's robot limits acted, per robot; ``stray_messages`` the StepCommands of
+    another run id it ignored.
     """
 
     scenario: str
@@ -101,6 +140,8 @@ class RunSummary:
     tick_lateness_ms: PeriodStats | None = None
     step_delay_ms: PeriodStats | None = None
     hops: HopStats | None = None
+    saturation: SaturationSummary | None = None
+    stray_messages: int = 0
 
     @classmethod
     def of(
@@ -121,6 +162,8 @@ class RunSummary:
         tick_lateness_ms: PeriodStats | None = None,
         step_delay_ms: PeriodStats | None = None,
         hops: HopStats | None = None,
+        saturation: SaturationCounter | None = None,
+        stray_messages: int = 0,
     ) -> RunSummary:
         """A summary with the derived rates (steps/s and sim s per wall s, as the log reports
         them: over ``max(wall_time, 1 ns)``)."""
@@ -145,6 +188,8 @@ class RunSummary:
             tick_lateness_ms=tick_lateness_ms,
             step_delay_ms=step_delay_ms,
             hops=hops,
+            saturation=None if saturation is None else SaturationSummary.of(saturation),
+            stray_messages=int(stray_messages),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -172,6 +217,8 @@ class RunSummary:
             'tick_lateness_ms': spread(self.tick_lateness_ms),
             'step_delay_ms': spread(self.step_delay_ms),
             'hop_latency_ms': None if self.hops is None else self.hops.to_dict(),
+            'saturation': None if self.saturation is None else self.saturation.to_dict(),
+            'stray_messages': self.stray_messages,
         }
 
     def log_lines(self, contact_distance: float) -> list[str]:
@@ -205,6 +252,20 @@ class RunSummary:
                 f'schedule: steps ticked p50 {late.p50:.3f} ms, p99 {late.p99:.3f} ms, max '
                 f'{late.max:.3f} ms after their due time, taken p50 {delay.p50:.3f} ms, p99 '
                 f'{delay.p99:.3f} ms, max {delay.max:.3f} ms after it'
+            )
+        cut = self.saturation
+        if cut is not None and any(n for _, n in cut.robots):
+            robots = ', '.join(
+                f'robot {i} in {n} ({100 * cut.share(n):.1f} %)' for i, n in cut.robots if n
+            )
+            lines.append(
+                f"robot limits: the simulator saturated commands outside the robots' limits: "
+                f'{robots} of {cut.steps} steps'
+            )
+        if self.stray_messages:
+            lines.append(
+                f'ignored {self.stray_messages} StepCommands of another run id (another stack '
+                'on this ROS domain?)'
             )
         hops = self.hops
         if hops is not None and hops.round_trip is not None:

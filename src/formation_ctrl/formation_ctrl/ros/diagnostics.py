@@ -29,6 +29,9 @@ neighbours          a neighbour's error missing or stale at a step   missing at 
                     of the window                                    the window
 saturation          ``saturation_warn`` [50 %] of the window's       -
                     steps saturated
+simulator limits    any command the simulator saturated (it came     -
+                    outside the robot's limits)
+stray messages      any StepCommand of another run id (ignored)      -
 rejected messages   a neighbour message dropped in the window        -
                     (core.trust), or one of another run
 safety fallback     the safety filter braked (no safe command within -
@@ -113,6 +116,11 @@ class SimulatorHealth:
     stopped_robots: tuple[int, ...] = ()
     waiting_for: tuple[int, ...] = ()
     waiting_time: float = 0.0
+    #: Robot-steps whose command the simulator saturated into the robot's limits (it arrived
+    #: outside them), by ``saturated_robots``; StepCommands of another run id ignored.
+    saturated_steps: int = 0
+    saturated_robots: tuple[int, ...] = ()
+    stray_messages: int = 0
 
     @property
     def step_rate(self) -> float:
@@ -274,6 +282,16 @@ def simulator_status(
                 f'waiting {h.waiting_time:.1f} s for the commands of robots {_ids(h.waiting_for)}',
             )
         )
+    if h.saturated_steps:
+        checks.append(
+            Check(
+                WARN,
+                f'commands outside the limits of robots {_ids(h.saturated_robots)} saturated '
+                f'by the simulator ({h.saturated_steps} of {h.robot_steps} robot-steps)',
+            )
+        )
+    if h.stray_messages:
+        checks.append(Check(WARN, f'{h.stray_messages} StepCommands of another run ignored'))
     values = [('step_rate [1/s]', _number(h.step_rate)), *_record_values(h, _SIM_UNITS)]
     return status_of(
         component_name('simulator', stack_ns), 'simulator', checks, values, h.steps == 0
