@@ -114,7 +114,8 @@ ROLES: Mapping[str, Role] = {
              _names('scenario scenario_digest run_id lead_time tf_rate')),
         Role('controller', 'the controllers', 'formation_ctrl', 'controller', _names("""
             scenario scenario_digest robot_id run_id lockstep stale_after v_max omega_max
-            link_delay_steps link_loss link_seed wait_for_neighbours status_period""")),
+            link_delay_steps link_loss link_seed wait_for_neighbours status_period
+            cmd_vel_stamped""")),
         Role('recorder', 'the recorder', 'formation_ctrl', 'recorder', _names("""
             topics scenario scenario_digest all_topics exclude discovery_period output bags_root
             name log_time flush_period compression chunk_size qos_depth report_period drain_quiet
