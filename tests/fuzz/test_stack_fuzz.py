@@ -102,11 +102,17 @@ def test_fuzzed_requests_and_forged_messages_leave_exactly_the_reference_run(
     scenario = dataclasses.replace(load_scenario(SCENARIO), perturbations=())
     steps = round(DURATION * scenario.control_rate)
     out = tmp_path / 'fuzz.json'
+    # On robot j's topic: every controller that has j as a neighbour, and the probe.
+    listeners = [
+        1 + sum(j in {c.neighbour for c in scenario.couplings(i)} for i in scenario.robot_ids)
+        for j in scenario.robot_ids
+    ]
     recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
     stack.python(
         'fuzz_peer',
         PEERS / 'fuzz_stack_peer.py',
         *(str(x) for x in (SEED, RUN_ID, steps, out)),
+        ','.join(map(str, listeners)),
         KINDS,
     )
     start_stack(
@@ -155,6 +161,7 @@ def test_fuzzed_requests_and_forged_messages_leave_exactly_the_reference_run(
     by_step = fed.perturbation_steps()
     assert sorted(by_step) == sorted({e.step for e in events})
     reference = simulate_sampled(fed, t_end=DURATION)
+    worst = 0.0
     for col, i in enumerate(scenario.robot_ids):
         _, poses = recorder.poses(i)
         assert len(poses) == len(reference.t), f'robot {i}: {len(poses)} states'
@@ -162,15 +169,14 @@ def test_fuzzed_requests_and_forged_messages_leave_exactly_the_reference_run(
         # Odometry carries the heading as a quaternion: compared modulo a turn.
         difference[:, 2] = np.angle(np.exp(1j * difference[:, 2]))
         deviation = np.max(np.abs(difference), axis=0)
+        worst = max(worst, float(np.max(deviation)))
         assert np.all(deviation < TOLERANCE), (
             f'robot {i}: largest x, y, heading deviation {deviation}'
         )
+    print(f'largest pose deviation from the reference: {worst:.3g}')
 
-    for j in scenario.robot_ids:  # every controller listening to j, and the probe
-        listeners = sum(
-            j in {c.neighbour for c in scenario.couplings(i)} for i in scenario.robot_ids
-        )
-        assert counts['matched'][f'/robot{j}/tracking_error'] >= listeners + 1, counts['matched']
+    for j, n in zip(scenario.robot_ids, listeners, strict=True):
+        assert counts['matched'][f'/robot{j}/tracking_error'] >= n, counts['matched']
     for i in scenario.robot_ids:
         expected: Counter[tuple[int, str]] = Counter()
         for j in {c.neighbour for c in scenario.couplings(i)}:

@@ -1,9 +1,11 @@
 """The stack fuzzer (tests/fuzz/test_stack_fuzz.py): random /perturb requests and forged
 neighbour messages while a lockstep run goes on, every choice from one seeded generator.
 
-usage: fuzz_stack_peer.py SEED RUN_ID STEPS OUT_JSON [KINDS]
+usage: fuzz_stack_peer.py SEED RUN_ID STEPS OUT_JSON LISTENERS [KINDS]
   Node ``/fuzz_peer``. It follows the run through /robot1/odom (its progress ``k``: the
-  newest step seen) and, from step 5 until ``STEPS - 60``, every 10 ms:
+  newest step seen) and, from step 5 (and once its publisher on robot j's topic has matched
+  LISTENERS[j - 1] subscriptions, a comma-separated count per robot: forged messages must
+  reach every listener) until ``STEPS - 60``, every 10 ms:
 
   * sends a batch of forged messages on the robots' ``robot{j}/tracking_error`` topics (with
     the stack's QoS: the controllers' transient-local subscriptions match no volatile writer;
@@ -12,9 +14,11 @@ usage: fuzz_stack_peer.py SEED RUN_ID STEPS OUT_JSON [KINDS]
     non-finite value, a step far in the future or (from step 100) far in the past, random
     fields behind a valid header and frame id (the robot id never j), random bytes of a
     TrackingError's size;
-  * with probability 1/4, a /perturb request: valid (a robot of 1..3, |dx|, |dy| <= 1.5 m,
-    |dtheta| <= 1 rad) or not (ids 0, 4 or huge; NaN or infinite fields; just beyond the
-    range of formation_ctrl.core.perturbation; 1e300), with the answer it must get.
+  * with probability 1/4, a /perturb request: valid (a robot of 1..3, |dx|, |dy| <= 0.5 m,
+    |dtheta| <= 0.3 rad: larger and more frequent kicks make the closed loop amplify the
+    rounding differences between the nodes and the reference past 1e-9) or not (ids 0, 4 or
+    huge; NaN or infinite fields; just beyond the range of formation_ctrl.core.perturbation;
+    1e300), with the answer it must get.
 
   Then it waits for every reply (30 s) and for every forged message to be acknowledged, and
   writes OUT_JSON: ``requests`` (each with the request, ``expected``, the reply or null),
@@ -83,8 +87,16 @@ def expected_success(robot_id: int, dx: float, dy: float, dtheta: float) -> bool
 
 
 class Fuzzer:
-    def __init__(self, seed: int, run_id: int, steps: int, kinds: tuple[str, ...]) -> None:
+    def __init__(
+        self,
+        seed: int,
+        run_id: int,
+        steps: int,
+        listeners: tuple[int, ...],
+        kinds: tuple[str, ...],
+    ) -> None:
         self.rng = random.Random(seed)
+        self.listeners = dict(zip(ROBOTS, listeners, strict=True))
         self.run_id, self.steps, self.kinds = run_id, steps, kinds
         self.node = rclpy.create_node('fuzz_peer')
         self.k = -1
@@ -157,7 +169,7 @@ class Fuzzer:
         robot, dx, dy, dtheta = rng.choice(ROBOTS), 0.0, 0.0, 0.0
         what = rng.choice(['valid', 'valid', 'valid', 'robot', 'non_finite', 'huge'])
         if what == 'valid':
-            dx, dy, dtheta = rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5), rng.uniform(-1, 1)
+            dx, dy, dtheta = rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)
         elif what == 'robot':
             robot, dx = rng.choice([0, 4, 99, MAX_U32]), rng.uniform(-1, 1)
         else:
@@ -193,6 +205,8 @@ class Fuzzer:
         if not self.sending or self.k < START:
             return
         if not self.matched:
+            if any(p.get_subscription_count() < self.listeners[j] for j, p in self.pubs.items()):
+                return
             self.matched = {p.topic_name: p.get_subscription_count() for p in self.pubs.values()}
         if self.k >= self.steps - STOP_BEFORE:
             self.sending = False
@@ -217,9 +231,10 @@ class Fuzzer:
 
 def main() -> int:
     seed, run_id, steps, out = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-    kinds = tuple(sys.argv[5].split(',')) if len(sys.argv) > 5 and sys.argv[5] else FORGERIES
+    listeners = tuple(int(n) for n in sys.argv[5].split(','))
+    kinds = tuple(sys.argv[6].split(',')) if len(sys.argv) > 6 and sys.argv[6] else FORGERIES
     rclpy.init()
-    fuzzer = Fuzzer(seed, run_id, steps, kinds)
+    fuzzer = Fuzzer(seed, run_id, steps, listeners, kinds)
     executor = SingleThreadedExecutor()
     executor.add_node(fuzzer.node)
     print(f'fuzz_peer: seed {seed}, run id {run_id}, kinds {",".join(kinds)}', flush=True)
