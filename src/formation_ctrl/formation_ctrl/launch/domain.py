@@ -23,16 +23,17 @@ from dataclasses import dataclass
 
 from .spec import StackSpec
 
-__all__ = ['HELPER', 'DomainCheck', 'check_domain', 'refusal']
+__all__ = ['HELPER', 'PERIOD', 'DomainCheck', 'check_domain', 'refusal']
 
 #: The helper, run under the launcher's interpreter.
 HELPER = (sys.executable, '-m', 'formation_ctrl.ros.domain_check')
+#: How long it watches the graph [s] (passed as its --period): on a loaded 2-core host a
+#: running stack's nodes showed 1.0 to 2.5 s after the helper's node was created.
+PERIOD = 3.0
 #: Its exit codes: nothing found, a stack found.
 _CLEAR, _FOUND = 0, 1
 #: Longest the helper may take, on top of its watch period (rclpy's start on a busy host) [s].
 _HELPER_SLACK = 30.0
-#: Its default watch period [s] (formation_ctrl.ros.domain_check.PERIOD).
-_PERIOD = 3.0
 
 
 @dataclass(frozen=True)
@@ -52,12 +53,12 @@ def check_domain(spec: StackSpec, environ: Mapping[str, str] | None = None) -> D
     env = {**(os.environ if environ is None else environ), **dict(spec.discovery.env('sim'))}
     try:
         done = subprocess.run(
-            HELPER,
+            (*HELPER, '--period', str(PERIOD)),
             env=env,
             stdin=subprocess.DEVNULL,
             capture_output=True,
             text=True,
-            timeout=_PERIOD + _HELPER_SLACK,
+            timeout=PERIOD + _HELPER_SLACK,
             check=False,
         )
     except (OSError, subprocess.TimeoutExpired) as err:

@@ -32,8 +32,8 @@ __all__ = ['EXIT_CLEAR', 'EXIT_FOUND', 'main', 'stack_members']
 EXIT_CLEAR = 0
 EXIT_FOUND = 1
 EXIT_BAD = 2
-#: Default watch time [s]: on a loaded 2-core host a running stack's nodes showed 1.0 to 2.5 s
-#: after the helper's node was created (a participant re-announces itself every 3 s).
+#: Default watch time [s] for a run by hand (the launcher passes its own,
+#: formation_ctrl.launch.domain.PERIOD, with the measurements behind it).
 PERIOD = 3.0
 #: Granularity of the wait [s].
 SLICE = 0.05
