@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 
@@ -125,3 +126,39 @@ def test_each_controller_reports_its_health_on_diagnostics_during_a_run(stack, p
     filtered = sum(int(values_of(s)['filtered_steps']) for i in (1, 2) for s in busy(i))
     assert filtered > 0
     run_to_end(stack, probe, 60, recorder, None)
+
+
+def test_a_neighbour_added_at_run_time_is_heard_from_its_step_and_its_history_is_no_alarm(
+    stack, probe
+):
+    """Edge 1-3 added mid-run: robots 1 and 3 subscribe to each other then, receive the other's
+    transient-local history (old steps: dropped, not counted as rejected) and the run equals
+    the reference fed the same schedule."""
+    from formation_msgs.srv import ChangeFormation
+
+    duration = 6.0
+    path = CONFIG / 'paper_tracking_connected.yaml'
+    scenario = load_scenario(path)
+    recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
+    start_stack(stack, path, scenario, lockstep=True, duration=duration, rate=2.0)
+    probe.wait_for(lambda: len(recorder.raw['/robot1/odom']) > 200, 60, 'the run under way')
+    change = '{edges: {add: [{between: [1, 3], c_x: 45.0, c_y: 110.0}]}}'
+    reply = probe.call(
+        ChangeFormation, '/change_formation', ChangeFormation.Request(change=change)
+    )
+    assert reply.success, reply.message
+    code = run_to_end(stack, probe, 120, recorder, final_step(duration, scenario.period_ns) + 1)
+    assert code == 0, stack.logs()
+    schedule = schedule_of(scenario).with_entry(reply.entry)
+    reference = simulate_sampled(scenario, t_end=duration, schedule=schedule)
+    assert_equals(recorder, reference, scenario.robot_ids)
+    unchanged = simulate_sampled(scenario, t_end=duration)
+    assert np.max(np.abs(unchanged.poses[-1] - reference.poses[-1])) > 1e-6
+    statuses = {i: recorder.messages(f'/robot{i}/status')[-1] for i in scenario.robot_ids}
+    stack.stop_all()
+    assert all(s.rejected_messages == 0 == s.stray_messages for s in statuses.values())
+    for i, j in ((1, 3), (3, 1)):
+        log = stack.log(f'controller{i}')
+        assert f'run-time change 1 applied (from step {reply.step}): neighbours now' in log
+        old = re.search(rf'robot {j} old step (\d+)', log)
+        assert old and int(old[1]) > 0, log[-2000:]

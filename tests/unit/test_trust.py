@@ -12,6 +12,7 @@ from formation_ctrl.core.neighbours import BUFFER_STEPS, NeighbourBuffer, Neighb
 from formation_ctrl.core.trust import (
     KEPT_STEPS,
     NON_FINITE,
+    OLD_STEP,
     ROBOT_ID,
     RUN_ID,
     STEP,
@@ -73,7 +74,8 @@ def test_a_message_of_the_topics_robot_and_run_with_finite_values_in_the_window_
         ({'ey': math.inf}, NON_FINITE),
         ({'theta_e': -math.inf}, NON_FINITE),
         ({'ex': math.nan, 'step': 10**9}, NON_FINITE),
-        ({'step': 100 - W - 1}, STEP),
+        ({'step': 100 - W - 1}, OLD_STEP),
+        ({'step': 0}, OLD_STEP),
         ({'step': 100 + W + 1}, STEP),
         ({'step': 10**9}, STEP),
         ({'step': 2**64 - 1}, STEP),
@@ -84,7 +86,8 @@ def test_an_untrusted_message_is_dropped_for_its_first_failed_check(fields, reas
     assert check(trust, **fields) == reason
     assert trust.counts == {(1, reason): 1}
     assert trust.count(1, reason) == 1 and trust.count(3, reason) == 0
-    assert (trust.rejected, trust.stray) == ((0, 1) if reason == RUN_ID else (1, 0))
+    totals = {RUN_ID: (0, 1), OLD_STEP: (0, 0)}.get(reason, (1, 0))
+    assert (trust.rejected, trust.stray) == totals
 
 
 def test_counts_add_up_per_neighbour_and_reason_and_strays_are_counted_apart():

@@ -10,16 +10,21 @@ and on that topic only a message that says what a message of j of this run can s
   run ids are non-zero and differ (another run on the same domain, or a leftover node of an
   earlier one; run id 0 means "no run id" and matches any);
 * ``non-finite`` (:data:`NON_FINITE`): ex, ey or theta_e is NaN or infinite;
-* ``step`` (:data:`STEP`): the step is outside the window
-  ``[own - window, own + window]`` around the controller's own progress ``own`` (the newest step
-  of its own odometry; 0 before the first). Below it lies nothing a selection still wants
-  (link delays and loss runs reach back at most
+* ``step`` (:data:`STEP`): the step is beyond the window ``[own - window, own + window]``
+  around the controller's own progress ``own`` (the newest step of its own odometry; 0 before
+  the first): nothing an honest neighbour can have computed yet while this controller keeps up
+  (in lockstep a neighbour is at most one step ahead);
+* ``old step`` (:data:`OLD_STEP`): the step is below the window: nothing a selection still
+  wants (link delays and loss runs reach back at most
   :attr:`~formation_ctrl.core.controller_core.LinkImpairment.MAX_LAG` steps <
-  :data:`~formation_ctrl.core.neighbours.BUFFER_STEPS`); above it, nothing an honest
-  neighbour can have computed yet while this controller keeps up (in lockstep a neighbour is at
-  most one step ahead). A buffer of ``2 window + 1`` steps (:data:`KEPT_STEPS`) therefore never
-  loses a step inside the window to messages inside it: a burst of far-future steps can no
-  longer push out the steps a lockstep run waits for.
+  :data:`~formation_ctrl.core.neighbours.BUFFER_STEPS`). Dropped and counted per neighbour but
+  not as rejected (nor logged): a subscription made while running (a neighbour added by a
+  formation change) receives the neighbour's transient-local history, thousands of such
+  messages, and they are not suspicious.
+
+With both step checks a buffer of ``2 window + 1`` steps (:data:`KEPT_STEPS`) never loses a
+step inside the window to messages inside it: a burst of far-future steps can no longer push
+out the steps a lockstep run waits for.
 
 What these checks cannot catch: a process that publishes on j's topic with j's id, this run's
 id and plausible values (that needs authenticated DDS, SROS2). The node names such a publisher
@@ -41,6 +46,7 @@ from .neighbours import BUFFER_STEPS
 __all__ = [
     'KEPT_STEPS',
     'NON_FINITE',
+    'OLD_STEP',
     'REASONS',
     'ROBOT_ID',
     'RUN_ID',
@@ -56,8 +62,9 @@ ROBOT_ID = 'robot_id'
 RUN_ID = 'run_id'
 NON_FINITE = 'non-finite'
 STEP = 'step'
+OLD_STEP = 'old step'
 #: Every reason, in the order of the checks.
-REASONS = (ROBOT_ID, RUN_ID, NON_FINITE, STEP)
+REASONS = (ROBOT_ID, RUN_ID, NON_FINITE, STEP, OLD_STEP)
 #: Steps a neighbour buffer must keep so that the window never loses a step inside it.
 KEPT_STEPS = 2 * BUFFER_STEPS + 1
 
@@ -73,7 +80,7 @@ class NeighbourTrust:
 
     ``counts[(j, reason)]``: messages on neighbour j's topic dropped for ``reason``;
     :attr:`rejected` and :attr:`stray` the totals (stray: another run's, also of references and
-    formation changes, :meth:`count_stray`).
+    formation changes, :meth:`count_stray`; old steps are in neither).
     """
 
     def __init__(self, run_id: int = 0, window: int = BUFFER_STEPS) -> None:
@@ -102,8 +109,10 @@ class NeighbourTrust:
             return self._count(sender, RUN_ID)
         if (ex - ex) + (ey - ey) + (theta_e - theta_e) != 0.0:  # x - x is 0 iff x is finite
             return self._count(sender, NON_FINITE)
-        if not own_step - self.window <= step <= own_step + self.window:
+        if step > own_step + self.window:
             return self._count(sender, STEP)
+        if step < own_step - self.window:
+            return self._count(sender, OLD_STEP)
         return None
 
     def count_stray(self, source: int = 0) -> int:
@@ -117,7 +126,7 @@ class NeighbourTrust:
         self.counts[key] = self.counts.get(key, 0) + 1
         if reason == RUN_ID:
             self.stray += 1
-        else:
+        elif reason != OLD_STEP:
             self.rejected += 1
         return reason
 

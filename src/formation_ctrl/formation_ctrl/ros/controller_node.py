@@ -18,7 +18,8 @@ Trust (:mod:`formation_ctrl.core.trust`): a message on neighbour j's topic is us
 says robot j, this run (``run_id``), finite values and a step within the window around the
 robot's own step; any other is dropped and counted per neighbour and reason (never stored),
 with a warning naming the reason and the value (throttled: one per topic and reason every
-:data:`DROP_LOG_PERIOD`), and the totals go out in every ControllerStatus
+:data:`DROP_LOG_PERIOD`; none for old steps, a late subscription's transient-local history),
+and the totals go out in every ControllerStatus
 (``rejected_messages``, ``stray_messages``) and in the end-of-run line. Off the step path, a
 steady 1 Hz timer lists the publishers of each neighbour's topic and names, once, any that is
 not ``<stack>/robot{j}/controller`` (an intruder: node, namespace, gid).
@@ -90,6 +91,7 @@ from formation_ctrl.core.trajectory import Reference
 from formation_ctrl.core.trust import (
     KEPT_STEPS,
     NON_FINITE,
+    OLD_STEP,
     REASONS,
     ROBOT_ID,
     RUN_ID,
@@ -587,7 +589,8 @@ class ControllerNode(StackNode):
         robot_id, run_id, step, t_ns, ex, ey, theta_e = tracking_error_of(data)
         reason = self.trust.check(j, self.own_step, robot_id, run_id, step, ex, ey, theta_e)
         if reason is not None:
-            self._dropped(j, reason, robot_id, run_id, step, (ex, ey, theta_e))
+            if reason is not OLD_STEP:
+                self._dropped(j, reason, robot_id, run_id, step, (ex, ey, theta_e))
             return
         arrival = self.neighbours.receive(j, step, t_ns * 1e-9, np.array((ex, ey)))
         if arrival is Arrival.IGNORED:
@@ -616,8 +619,8 @@ class ControllerNode(StackNode):
             ROBOT_ID: f'it says robot_id {robot_id}',
             RUN_ID: f'it is of run {run_id}, this run is {self.trust.run_id}',
             NON_FINITE: 'non-finite values (ex, ey, theta_e) = ({}, {}, {})'.format(*values),
-            STEP: f'step {step} is outside [{own - self.trust.window}, '
-            f'{own + self.trust.window}] around the own step {own}',
+            STEP: f'step {step} is beyond {own + self.trust.window}, {self.trust.window} steps '
+            f'ahead of the own step {own}',
         }[reason]
         self.get_logger().warning(
             f'dropped a message on {self.neighbour_topics[j]} ({reason}): {detail}; '
