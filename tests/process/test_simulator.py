@@ -25,6 +25,7 @@ from nav_msgs.msg import Odometry
 
 from formation_ctrl.core.kinematics import arc_step
 from formation_ctrl.core.perturbation import MAX_ROBOT_ID, MAX_SHIFT, MAX_TURN
+from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import Scenario, load_scenario
 from formation_ctrl.ros import interfaces as ifc
 from formation_ctrl.ros.diagnostics import WARN
@@ -35,6 +36,7 @@ from tf2_msgs.msg import TFMessage
 from unicycle_sim.sim_node import PERTURB_QOS
 
 from .conftest import CONFIG, ROOT, Probe, Stack
+from .stack_helpers import StackRecorder, run_to_end, start_stack
 
 SIM = ROOT / 'install' / 'unicycle_sim' / 'lib' / 'unicycle_sim' / 'unicycle_sim'
 LIMITED = CONFIG / 'kobuki_tracking_connected_clipped.yaml'
@@ -189,6 +191,29 @@ def test_lockstep_commands_above_the_robot_limits_move_the_robots_only_as_fast_a
         'share': {'1': 1.0, '2': 0.0, '3': 1.0},
     }
     assert 'robot limits: the simulator saturated' in stack.log('sim')
+
+
+def test_a_lockstep_stack_with_robot_limits_equals_the_reference_and_the_simulator_cuts_nothing(
+    stack: Stack, probe: Probe
+) -> None:
+    """The controllers saturate into the scenario's limits first: the simulator's limits are
+    then a no-op (as in the reference), so the run is the reference's and nothing is counted."""
+    scenario = load_scenario(LIMITED)
+    duration = 4.0
+    recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
+    summary = stack.tmp_path / 'summary.json'
+    start_stack(stack, LIMITED, scenario, lockstep=True, duration=duration, summary=summary)
+    steps = round(duration * 1e9 / scenario.period_ns)
+    assert run_to_end(stack, probe, 300, recorder, steps + 1) == 0, stack.logs()
+    reference = simulate_sampled(scenario, t_end=duration)
+    assert reference.saturated is not None and reference.saturated.any(), 'no limit ever acted'
+    for col, i in enumerate(scenario.robot_ids):
+        t, poses = recorder.poses(i)
+        np.testing.assert_array_equal(t, reference.t)
+        deviation = np.max(np.abs(poses - reference.poses[:, :, col]))
+        assert deviation < 1e-9, f'robot {i}: largest pose deviation {deviation:.3g}'
+    saturation = read_summary(summary)['saturation']
+    assert saturation['steps'] == steps and set(saturation['robots'].values()) == {0}
 
 
 def test_real_time_twists_above_the_robot_limits_move_the_robots_only_as_fast_as_they_can(
