@@ -315,3 +315,36 @@ def test_cmd_vel_stamped_sends_twist_stamped_with_the_state_time_in_the_base_lin
         twist = deserialize_message(twists.data[0], Twist)
     assert (twist.linear.x, twist.angular.z, twist.linear.y, twist.angular.x) == (0.5, -0.25, 0, 0)
     node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    'data',
+    [
+        b'',
+        b'\x07\x07',
+        b'\x00\x01\x00\x00' + bytes(3),
+        b'\x00\x00\x00\x00' + b'\xff' * 64,
+        bytes(range(256)),
+    ],
+)
+def test_bytes_that_are_no_message_are_dropped_and_counted_never_a_crash(context, data):
+    node = controller(context, '/robot2', ('lockstep', True))
+    node.neighbour_callback(1, data)
+    node.reference_callback(data)
+    node.odom_callback(data)
+    assert node.trust.counts == {(1, 'malformed'): 1, (0, 'malformed'): 1}
+    assert node.trust.rejected == 2 and node.refs == {} and node.waiting_odom == []
+    node.destroy_node()
+
+
+def test_a_reference_with_a_non_finite_value_is_rejected(context):
+    from rclpy.serialization import serialize_message
+
+    from formation_ctrl.ros.convert import reference_to_msg
+
+    node = controller(context, '/robot2', ('lockstep', True))
+    msg = reference_to_msg(load_scenario(SCENARIO).virtual_centre.reference(0.0), 3, 15_000_000)
+    msg.ddtheta = math.nan
+    node.reference_callback(serialize_message(msg))
+    assert node.refs == {} and node.trust.counts == {(0, 'non-finite'): 1}
+    node.destroy_node()

@@ -107,3 +107,4 @@ def test_errors_and_references_of_another_run_are_ignored_and_counted_as_strays(
     counts = dropped_counts(stack.log('controller2'))
     assert counts.get('run_id', 0) > 0, counts
     assert 'ignored a reference of run 99' in stack.log('controller1')
+    assert 'intruder on /virtual_center: node /forger' in stack.log('controller1')

@@ -11,8 +11,10 @@ from formation_ctrl.core.controller_core import LinkImpairment
 from formation_ctrl.core.neighbours import BUFFER_STEPS, NeighbourBuffer, NeighbourPolicy, Trigger
 from formation_ctrl.core.trust import (
     KEPT_STEPS,
+    MALFORMED,
     NON_FINITE,
     OLD_STEP,
+    REASONS,
     ROBOT_ID,
     RUN_ID,
     STEP,
@@ -99,6 +101,14 @@ def test_counts_add_up_per_neighbour_and_reason_and_strays_are_counted_apart():
     assert trust.count_stray() == 2
     assert trust.counts == {(1, ROBOT_ID): 3, (3, RUN_ID): 1, (3, NON_FINITE): 1, (0, RUN_ID): 1}
     assert (trust.rejected, trust.stray) == (4, 2)
+
+
+def test_malformed_bytes_and_reasons_found_elsewhere_count_as_rejected():
+    trust = NeighbourTrust()
+    assert trust.malformed(3) == MALFORMED and trust.reject(0, NON_FINITE) == NON_FINITE
+    assert trust.counts == {(3, MALFORMED): 1, (0, NON_FINITE): 1}
+    assert (trust.rejected, trust.stray) == (2, 0)
+    assert REASONS == (MALFORMED, ROBOT_ID, RUN_ID, NON_FINITE, STEP, OLD_STEP)
 
 
 @pytest.mark.parametrize(

@@ -54,8 +54,10 @@ def main() -> int:
     node = rclpy.create_node('forger', context=context)
     qos = profile(ifc.TRACKING_ERROR)
     pub = node.create_publisher(TrackingError, args.topic, qos)
-    references = node.create_publisher(
-        VirtualCenter, '/virtual_center', profile(ifc.VIRTUAL_CENTER)
+    references = (
+        node.create_publisher(VirtualCenter, '/virtual_center', profile(ifc.VIRTUAL_CENTER))
+        if args.run_id
+        else None
     )
     counts = {
         'wrong-robot': 0,
@@ -84,7 +86,7 @@ def main() -> int:
             burst_done = True
             for n in range(200):
                 send('far-future', args.owner, FAR + n, 0.0, 0.0)
-        if args.run_id and k % 5 == 0:
+        if references is not None and k % 5 == 0:
             send('stray', args.owner, k + 1, 5.0, -5.0, run_id=args.run_id)
             ref = VirtualCenter(run_id=args.run_id, step=k + 1, x=5.0, y=5.0, dx=1.0)
             ref.header.frame_id = 'world'

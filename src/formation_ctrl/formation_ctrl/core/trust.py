@@ -14,7 +14,7 @@ and on that topic only a message that says what a message of j of this run can s
   around the controller's own progress ``own`` (the newest step of its own odometry; 0 before
   the first): nothing an honest neighbour can have computed yet while this controller keeps up
   (in lockstep a neighbour is at most one step ahead);
-* ``old step`` (:data:`OLD_STEP`): the step is below the window: nothing a selection still
+* ``old-step`` (:data:`OLD_STEP`): the step is below the window: nothing a selection still
   wants (link delays and loss runs reach back at most
   :attr:`~formation_ctrl.core.controller_core.LinkImpairment.MAX_LAG` steps <
   :data:`~formation_ctrl.core.neighbours.BUFFER_STEPS`). Dropped and counted per neighbour but
@@ -45,6 +45,7 @@ from .neighbours import BUFFER_STEPS
 
 __all__ = [
     'KEPT_STEPS',
+    'MALFORMED',
     'NON_FINITE',
     'OLD_STEP',
     'REASONS',
@@ -62,9 +63,11 @@ ROBOT_ID = 'robot_id'
 RUN_ID = 'run_id'
 NON_FINITE = 'non-finite'
 STEP = 'step'
-OLD_STEP = 'old step'
-#: Every reason, in the order of the checks.
-REASONS = (ROBOT_ID, RUN_ID, NON_FINITE, STEP, OLD_STEP)
+OLD_STEP = 'old-step'
+MALFORMED = 'malformed'
+#: Every reason, in the order of the checks (malformed: bytes that are no such message at all,
+#: found before any check, :meth:`NeighbourTrust.malformed`).
+REASONS = (MALFORMED, ROBOT_ID, RUN_ID, NON_FINITE, STEP, OLD_STEP)
 #: Steps a neighbour buffer must keep so that the window never loses a step inside it.
 KEPT_STEPS = 2 * BUFFER_STEPS + 1
 
@@ -78,7 +81,8 @@ class NeighbourTrust:
     """The checks of the module docstring for the controller of run ``run_id``, with a step
     window of ``window`` steps either side of its own progress, and the counts of what failed.
 
-    ``counts[(j, reason)]``: messages on neighbour j's topic dropped for ``reason``;
+    ``counts[(j, reason)]``: messages on neighbour j's topic (j = 0: the references) dropped
+    for ``reason``;
     :attr:`rejected` and :attr:`stray` the totals (stray: another run's, also of references and
     formation changes, :meth:`count_stray`; old steps are in neither).
     """
@@ -114,6 +118,16 @@ class NeighbourTrust:
         if step < own_step - self.window:
             return self._count(sender, OLD_STEP)
         return None
+
+    def malformed(self, sender: int) -> str:
+        """Count bytes on ``sender``'s topic (0: a reference's) that are no message of the
+        topic's type (rejected); the reason."""
+        return self._count(sender, MALFORMED)
+
+    def reject(self, sender: int, reason: str) -> str:
+        """Count a message of ``sender`` (0: a reference) dropped for ``reason`` found
+        elsewhere (e.g. a non-finite reference); the reason."""
+        return self._count(sender, reason)
 
     def count_stray(self, source: int = 0) -> int:
         """Count a message of another run from ``source`` (0: not a neighbour's: a reference or

@@ -22,7 +22,11 @@ with a warning naming the reason and the value (throttled: one per topic and rea
 and the totals go out in every ControllerStatus
 (``rejected_messages``, ``stray_messages``) and in the end-of-run line. Off the step path, a
 steady 1 Hz timer lists the publishers of each neighbour's topic and names, once, any that is
-not ``<stack>/robot{j}/controller`` (an intruder: node, namespace, gid).
+not ``<stack>/robot{j}/controller`` (an intruder: node, namespace, gid), and likewise any
+publisher of ``virtual_center`` or ``formation_changes`` that is not the virtual centre. A
+reference of another run is a stray, one with a non-finite value is rejected; bytes on any
+input that are no message of its type are dropped (counted as ``malformed`` on a neighbour's
+or the references' topic), never a crash.
 
 Safety filter (a scenario with ``safety``): the controller also subscribes to every other
 robot's ``odom``. This is *sensing*, not formation communication: it stands for the range
@@ -90,6 +94,7 @@ from formation_ctrl.core.timebase import step_of
 from formation_ctrl.core.trajectory import Reference
 from formation_ctrl.core.trust import (
     KEPT_STEPS,
+    MALFORMED,
     NON_FINITE,
     OLD_STEP,
     REASONS,
@@ -245,32 +250,46 @@ _REFERENCE = wire.VIRTUAL_CENTER.reader(
 )
 
 
+def _deserialize(data: bytes, msg_type: Any) -> Any:
+    """rclpy's deserialization of bytes :mod:`formation_ctrl.ros.wire` does not read; a
+    WireError if they are no message of the type at all (the callbacks drop and count them,
+    never crash)."""
+    try:
+        return deserialize_message(data, msg_type)
+    except RuntimeError as err:  # rclpy's RMWError: not a message of this type
+        raise wire.WireError(
+            f'{len(data)} bytes are not a {msg_type.__name__} message ({err})'
+        ) from err
+
+
 def odometry_of(data: bytes) -> tuple[int, float, float, float]:
-    """``(t_ns, x [m], y [m], yaw [rad, in (-pi, pi]])`` of a serialized planar Odometry."""
+    """``(t_ns, x [m], y [m], yaw [rad, in (-pi, pi]])`` of a serialized planar Odometry
+    (WireError if it is none)."""
     try:
         sec, nanosec, x, y, qz, qw = _ODOMETRY(data)
     except wire.WireError:
-        return odometry_pose(deserialize_message(data, Odometry))
+        return odometry_pose(_deserialize(data, Odometry))
     return sec * _NS + nanosec, x, y, yaw_from_quaternion(qz, qw)
 
 
 def tracking_error_of(data: bytes) -> tuple[int, int, int, int, float, float, float]:
     """``(robot_id, run_id, step, t_ns, ex, ey [m], theta_e [rad])`` of a serialized
-    TrackingError."""
+    TrackingError (WireError if it is none)."""
     try:
         sec, nanosec, robot_id, run_id, step, ex, ey, theta_e = _ERROR(data)
     except wire.WireError:
-        m = deserialize_message(data, TrackingError)
+        m = _deserialize(data, TrackingError)
         return m.robot_id, m.run_id, m.step, stamp_ns(m.header.stamp), m.ex, m.ey, m.theta_e
     return robot_id, run_id, step, sec * _NS + nanosec, ex, ey, theta_e
 
 
 def reference_of(data: bytes) -> tuple[int, int, int, Reference]:
-    """``(run_id, changes, step, Reference)`` of a serialized VirtualCenter."""
+    """``(run_id, changes, step, Reference)`` of a serialized VirtualCenter
+    (WireError if it is none)."""
     try:
         run_id, changes, step, x, y, theta, dx, dy, dtheta, ddx, ddy, ddtheta = _REFERENCE(data)
     except wire.WireError:
-        m = deserialize_message(data, VirtualCenter)
+        m = _deserialize(data, VirtualCenter)
         return m.run_id, m.changes, m.step, reference_from_msg(m)
     return (
         run_id,
@@ -280,6 +299,12 @@ def reference_of(data: bytes) -> tuple[int, int, int, Reference]:
             np.array((x, y)), np.array((dx, dy)), np.array((ddx, ddy)), theta, dtheta, ddtheta
         ),
     )
+
+
+def _finite_reference(ref: Reference) -> bool:
+    """Whether every value of a reference is finite (one reference per step: not hot)."""
+    values = (*ref.position, *ref.velocity, *ref.acceleration, ref.theta, ref.dtheta)
+    return all(math.isfinite(v) for v in (*values, ref.ddtheta))
 
 
 def _limits(params: ControllerParams) -> Limits:
@@ -338,6 +363,13 @@ class ControllerNode(StackNode):
         self.own_step = 0
         self.drop_log = LogThrottle(DROP_LOG_PERIOD)
         self.neighbour_topics: dict[int, str] = {}
+        #: The topics whose publishers are checked (graph_callback), with the one node that may
+        #: publish there.
+        centre = ifc.stack_node_name(ifc.VIRTUAL_CENTER_NODE, stack_ns)
+        self.watched = {
+            ifc.stack_topic(ifc.VIRTUAL_CENTER, stack_ns): centre,
+            ifc.stack_topic(ifc.FORMATION_CHANGES, stack_ns): centre,
+        }
         self.intruders_seen: set[tuple[str, str]] = set()
         #: Safety filter sensing (not formation communication): per other robot, lockstep its
         #: poses ``(x, y, yaw)`` by step, real time its newest ``(step, (x, y, yaw))``.
@@ -462,6 +494,7 @@ class ControllerNode(StackNode):
             return
         topic = ifc.robot_topic(ifc.TRACKING_ERROR, j, self.stack_ns)
         self.neighbour_topics[j] = topic
+        self.watched[topic] = ifc.controller_node_name(j, self.stack_ns)
         self.create_subscription(
             TrackingError,
             topic,
@@ -480,10 +513,19 @@ class ControllerNode(StackNode):
 
     # -- inputs ----------------------------------------------------------------------------
     def reference_callback(self, data: bytes) -> None:
-        run_id, changes, step, ref = reference_of(data)
+        try:
+            run_id, changes, step, ref = reference_of(data)
+        except wire.WireError as err:
+            self.trust.malformed(0)
+            self._dropped_reference(MALFORMED, str(err))
+            return
         own_run = self.trust.run_id
         if run_id != own_run and run_id and own_run:
             self._stray('a reference', run_id, step)
+            return
+        if not _finite_reference(ref):
+            self.trust.reject(0, NON_FINITE)
+            self._dropped_reference(NON_FINITE, f'step {step}: {ref}')
             return
         refs = self.refs
         refs[step] = ref
@@ -499,7 +541,11 @@ class ControllerNode(StackNode):
                 self._handle_state(*state)
 
     def odom_callback(self, data: bytes) -> None:
-        t_ns, x, y, yaw = odometry_of(data)
+        try:
+            t_ns, x, y, yaw = odometry_of(data)
+        except wire.WireError as err:
+            self._bad_odometry(ifc.ODOM.name, err)
+            return
         step = step_of(t_ns, self.period_ns)
         if step > self.own_step:
             self.own_step = step
@@ -507,7 +553,11 @@ class ControllerNode(StackNode):
 
     def sensed_callback(self, j: int, data: bytes) -> None:
         """Robot ``j``'s odometry, sensed for the safety filter (module docstring)."""
-        t_ns, x, y, yaw = odometry_of(data)
+        try:
+            t_ns, x, y, yaw = odometry_of(data)
+        except wire.WireError as err:
+            self._bad_odometry(ifc.robot_topic(ifc.ODOM, j, self.stack_ns), err)
+            return
         step = step_of(t_ns, self.period_ns)
         if self.params.lockstep:
             poses = self.sensed_steps[j]
@@ -586,7 +636,16 @@ class ControllerNode(StackNode):
 
     def neighbour_callback(self, j: int, data: bytes) -> None:
         """A message on neighbour ``j``'s tracking_error topic: kept only if trusted."""
-        robot_id, run_id, step, t_ns, ex, ey, theta_e = tracking_error_of(data)
+        try:
+            robot_id, run_id, step, t_ns, ex, ey, theta_e = tracking_error_of(data)
+        except wire.WireError as err:
+            self.trust.malformed(j)
+            if self.drop_log.due((j, MALFORMED), time.monotonic()):
+                self.get_logger().warning(
+                    f'dropped a message on {self.neighbour_topics[j]} ({MALFORMED}): {err}; '
+                    f'{self.trust.count(j, MALFORMED)} so far'
+                )
+            return
         reason = self.trust.check(j, self.own_step, robot_id, run_id, step, ex, ey, theta_e)
         if reason is not None:
             if reason is not OLD_STEP:
@@ -628,6 +687,17 @@ class ControllerNode(StackNode):
             f'per {DROP_LOG_PERIOD:g} s per topic and reason)'
         )
 
+    def _dropped_reference(self, reason: str, detail: str) -> None:
+        if self.drop_log.due(('reference', reason), time.monotonic()):
+            self.get_logger().warning(
+                f'dropped a reference ({reason}): {detail}; {self.trust.count(0, reason)} so far '
+                f'(at most one line per {DROP_LOG_PERIOD:g} s)'
+            )
+
+    def _bad_odometry(self, topic: str, err: wire.WireError) -> None:
+        if self.drop_log.due(('odometry', topic), time.monotonic()):
+            self.get_logger().warning(f'dropped a message on {topic}: {err}')
+
     def _stray(self, what: str, run_id: int, step: int) -> None:
         """Count and log (throttled) ``what`` of step ``step`` of another run ``run_id``."""
         count = self.trust.count_stray()
@@ -639,10 +709,10 @@ class ControllerNode(StackNode):
             )
 
     def graph_callback(self) -> None:
-        """Name every publisher of a neighbour's topic that is not that neighbour's controller
-        (once per publisher)."""
-        for j, topic in self.neighbour_topics.items():
-            expected = ifc.controller_node_name(j, self.stack_ns)
+        """Name every publisher of a neighbour's topic that is not that neighbour's controller,
+        and of the references or formation changes that is not the virtual centre (once per
+        publisher)."""
+        for topic, expected in self.watched.items():
             found = [
                 Endpoint(info.node_namespace, info.node_name, bytes(info.endpoint_gid).hex())
                 for info in self.get_publishers_info_by_topic(topic)
@@ -655,8 +725,8 @@ class ControllerNode(StackNode):
                     f'intruder on {topic}: node {intruder.node} (namespace '
                     f'{intruder.namespace!r}, name {intruder.name!r}, gid {intruder.gid}) '
                     f'publishes there; only {expected} should. Its messages are checked like '
-                    'any other (robot id, run id, finite values, step window), but one that '
-                    'passes cannot be told apart'
+                    'any other (run id, finite values; on a tracking_error topic also the robot '
+                    'id and the step window), but one that passes cannot be told apart'
                 )
 
     def _totals(self) -> tuple[int, ...]:
