@@ -129,7 +129,9 @@ DIAGNOSTICS_PERIOD = 1.0
 #: The /perturb service's QoS: reliable, volatile (a client's requests are volatile) and deep,
 #: so that a burst of requests (thousands, from several clients at once) is queued and every
 #: one answered instead of overflowing rmw's default depth of 10 (issue 11; no profile of
-#: formation_ctrl.ros.qos is volatile and deep). The replies share the depth.
+#: formation_ctrl.ros.qos is volatile and deep). The replies share the depth; a client that
+#: sends such a burst needs a deep profile too (its replies queue on its side: with rmw's
+#: default depth three such clients got 310 of 3000 replies from this server).
 PERTURB_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10_000,
