@@ -55,10 +55,15 @@ def test_a_second_stack_on_the_same_domain_is_refused_and_the_first_run_is_untou
     finally:
         out, _ = first.communicate(timeout=120)
     assert second.returncode == 2, second.stderr
-    assert f'run.sh: ROS_DOMAIN_ID {stack.domain_id} already holds another stack (' in (
-        second.stderr
-    )
-    assert 'node /unicycle_sim' in second.stderr and '--allow-shared-domain' in second.stderr
+    head = f'run.sh: ROS_DOMAIN_ID {stack.domain_id} already holds another stack ('
+    assert head in second.stderr and '--allow-shared-domain' in second.stderr
+    # It names what it saw of the first stack (discovery may not have shown every member yet).
+    named = set(second.stderr.split(head, 1)[1].split(')', 1)[0].split(', '))
+    first_stack = {
+        'node /unicycle_sim', 'node /virtual_center', 'service /perturb',
+        'service /change_formation', *(f'node /robot{i}/controller' for i in scenario.robot_ids),
+    }  # fmt: skip
+    assert named and named <= first_stack, named
     assert not (tmp_path / 'second').exists()
     assert checked_while_running, 'the first run ended before the second launcher was done'
     assert first.returncode == 0, out
