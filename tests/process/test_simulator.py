@@ -252,7 +252,7 @@ def test_real_time_twists_above_the_robot_limits_move_the_robots_only_as_fast_as
 # --- 5. run ids -------------------------------------------------------------------------------
 
 
-def test_a_forged_step_command_of_another_run_changes_nothing_and_is_counted(
+def test_forged_step_commands_of_another_run_or_no_message_change_nothing_and_are_counted(
     stack: Stack, probe: Probe
 ) -> None:
     scenario = load_scenario(LIMITED)
@@ -261,8 +261,12 @@ def test_a_forged_step_command_of_another_run_changes_nothing_and_is_counted(
     def inside(k: int) -> np.ndarray:
         return np.array([[0.3, 0.2, 0.1], [0.1 * k, -0.2, 0.4]])
 
+    garbage = probe.node.create_publisher(StepCommand, '/robot1/step_cmd', profile(ifc.STEP_CMD))
+
     def forged(k: int) -> list[StepCommand]:
-        """Before every genuine command: each robot's command of step k from run 78."""
+        """Before every genuine command: each robot's command of step k from run 78 (and, on
+        another publisher, bytes that are no StepCommand)."""
+        garbage.publish(b'\x00\x01\x00\x00' + bytes([k]) * 9)
         return [StepCommand(robot_id=i, run_id=78, step=k, v=0.7, omega=3.0) for i in (1, 2, 3)]
 
     controllers = Controllers(probe, scenario)
@@ -277,7 +281,10 @@ def test_a_forged_step_command_of_another_run_changes_nothing_and_is_counted(
     np.testing.assert_array_equal(got[:, :2], poses[:, :2])
     data = read_summary(summary)
     assert data['stray_messages'] == 3 * steps
+    assert data['malformed_messages'] == steps
     log = stack.log('sim')
+    malformed = r'ignoring a step_cmd message: \d+ bytes are not a StepCommand'
+    assert len(re.findall(malformed, log)) == 1
     for i in (1, 2, 3):
         warnings = re.findall(
             rf'robot {i}: ignoring StepCommands of run 78 \(this run is 77\)', log

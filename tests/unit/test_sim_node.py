@@ -15,9 +15,12 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 from formation_ctrl.core.errors import ParameterError
-from unicycle_sim.sim_node import PARAMETERS, SimParams, UnicycleSimNode
+from formation_ctrl.ros.wire import WireError
+from formation_msgs.msg import StepCommand
+from unicycle_sim.sim_node import PARAMETERS, SimParams, UnicycleSimNode, command_fields
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 SCENARIO = str(CONFIG / 'paper_tracking_connected.yaml')
@@ -129,3 +132,17 @@ def test_progress_period_can_be_changed_while_running_and_moves_the_timer(
         assert len([t for t in node.timers if t.timer_period_ns == 3_000_000_000]) == 1
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    'data', [b'', b'\x00\x01\x00\x00', b'\xff' * 7, b'\x00\x01\x00\x00' + b'\xff' * 100]
+)
+def test_bytes_that_are_no_step_command_are_a_wire_error_never_an_rmw_error(data: bytes) -> None:
+    with pytest.raises(WireError, match=f'{len(data)} bytes are not a StepCommand'):
+        command_fields(data)
+
+
+def test_a_step_command_gives_its_fields_with_the_run_id() -> None:
+    msg = StepCommand(robot_id=2, run_id=77, step=9, v=0.5, omega=-1.25, sent_ns=4)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 5
+    assert command_fields(serialize_message(msg)) == (3_000_000_005, 2, 77, 9, 0.5, -1.25, 0, 4)

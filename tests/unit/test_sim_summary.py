@@ -22,7 +22,7 @@ KEYS = [
     'wall_time', 'steps_per_second', 'real_time_factor', 'deadline_misses', 'robot_steps',
     'period_ms', 'stopped_robots', 'proximity',
     'deadline_miss_rate', 'tick_lateness_ms', 'step_delay_ms', 'hop_latency_ms',
-    'saturation', 'stray_messages',
+    'saturation', 'stray_messages', 'malformed_messages',
 ]  # fmt: skip
 HOPS = HopStats(
     1800,
@@ -60,6 +60,7 @@ def real_time_summary(**overrides: object) -> RunSummary:
         hops=HOPS,
         saturation=saturation(r2=150),
         stray_messages=4,
+        malformed_messages=2,
     )
     args.update(overrides)
     return RunSummary.of(**args)
@@ -107,6 +108,7 @@ def test_the_json_has_exactly_the_keys_of_format_3_in_order_with_their_values() 
             'share': {'1': 0.0, '2': 0.25, '3': 0.0},
         },
         'stray_messages': 4,
+        'malformed_messages': 2,
     }
 
 
@@ -132,6 +134,7 @@ def test_a_lockstep_summary_has_no_period_and_a_failed_one_its_code_and_reason()
     assert data['tick_lateness_ms'] is None and data['step_delay_ms'] is None
     assert data['hop_latency_ms'] is None and data['deadline_miss_rate'] == 0.0
     assert data['saturation'] is None and data['stray_messages'] == 0
+    assert data['malformed_messages'] == 0
     assert (data['deadline_misses'], data['stopped_robots'], data['robot_steps']) == (0, [], 8)
     assert data['steps_per_second'] == 8.0 and data['real_time_factor'] == pytest.approx(0.04)
 
@@ -237,6 +240,7 @@ def test_the_closing_log_lines_report_timing_proximity_and_real_time_steps() -> 
         "robot limits: the simulator saturated commands outside the robots' limits: robot 2 in "
         '150 (25.0 %) of 600 steps',
         'ignored 4 StepCommands of another run id (another stack on this ROS domain?)',
+        'ignored 2 messages on step_cmd that were no StepCommand',
         'hop latency p50/p99 [ms]: odometry -> error 0.400/1.500, error -> command 0.200/1.000, '
         'command -> simulator 0.300/1.250, round trip 1.000/3.500 (1800 commands, 1700 with the '
         "controllers' stamps)",
@@ -252,6 +256,7 @@ def test_without_the_controllers_stamps_the_hop_line_gives_the_round_trip_only()
         hops=lockstep_hops,
         saturation=None,
         stray_messages=0,
+        malformed_messages=0,
     )
     assert summary.log_lines(0.1)[2:] == [
         "hop latency p50/p99 [ms]: round trip 0.750/2.000 (8 commands, 0 with the controllers' "
@@ -268,6 +273,7 @@ def test_without_contact_or_period_the_closing_lines_say_so_or_leave_the_line_ou
         hops=None,
         saturation=saturation(),
         stray_messages=0,
+        malformed_messages=0,
     )
     assert summary.log_lines(0.25)[1:] == [
         'proximity: closest approach 0.400 m (robots 1 and 3 at t = 2.000 s); no pair closer '
@@ -281,5 +287,6 @@ def test_without_contact_or_period_the_closing_lines_say_so_or_leave_the_line_ou
         hops=None,
         saturation=None,
         stray_messages=0,
+        malformed_messages=0,
     )
     assert len(bare.log_lines(0.1)) == 1

@@ -142,11 +142,15 @@ PERTURB_QOS = QoSProfile(
 
 def command_fields(data: bytes) -> tuple[int, int, int, int, float, float, int, int]:
     """``(stamp_ns, robot_id, run_id, step, v, omega, error_sent_ns, sent_ns)`` of a serialized
-    StepCommand (rclpy deserializes what :mod:`formation_ctrl.ros.wire` cannot read)."""
+    StepCommand (rclpy deserializes what :mod:`formation_ctrl.ros.wire` cannot read); a
+    WireError if the bytes are no StepCommand at all."""
     try:
         sec, nanosec, robot_id, run_id, step, v, omega, error_sent, sent = _COMMAND(data)
     except wire.WireError:
-        m = deserialize_message(data, StepCommand)
+        try:
+            m = deserialize_message(data, StepCommand)
+        except RuntimeError as err:  # rclpy's RMWError: not a message of this type
+            raise wire.WireError(f'{len(data)} bytes are not a StepCommand ({err})') from err
         return (
             stamp_ns(m.header.stamp),
             m.robot_id,
@@ -360,7 +364,12 @@ class UnicycleSimNode(StackNode):
         now = self._now()
         if not self.running:
             return
-        stamp, robot_id, run_id, step, v, omega, error_sent, sent = command_fields(data)
+        try:
+            stamp, robot_id, run_id, step, v, omega, error_sent, sent = command_fields(data)
+        except wire.WireError as err:
+            if self.sim.malformed():
+                self.get_logger().warning(f'ignoring a step_cmd message: {err} (logged once)')
+            return
         if run_id != self.sim.run_id:
             stray = self.sim.stray(robot_id, run_id)
             if stray is not None:

@@ -90,8 +90,10 @@ class Simulation:
         self.saturation = SaturationCounter(self.ids)
         self._inside = np.zeros(len(self.ids), dtype=bool)
         self.run_id = int(run_id)
-        #: StepCommands of another run (ignored), and the (robot, run id) pairs seen so far.
+        #: StepCommands of another run (ignored), and the (robot, run id) pairs seen so far;
+        #: messages on a step_cmd topic that are no StepCommand (ignored).
         self.strays = 0
+        self.malformed_messages = 0
         self._stray_sources: set[tuple[int, int]] = set()
         self.perturbations = PerturbationQueue(scenario.perturbation_steps(timing.step_ns))
         #: The lockstep policy (idle in real time).
@@ -240,6 +242,11 @@ class Simulation:
             f'not in the graph: {", ".join(absent()) or "nobody (alive but silent)"}'
         )
 
+    def malformed(self) -> bool:
+        """Count a message that is no StepCommand (ignored); True the first time (log it)."""
+        self.malformed_messages += 1
+        return self.malformed_messages == 1
+
     def health(self, now: int) -> dict[str, Any]:
         """The window since the previous call (or the start, or the first call) to wall time
         ``now`` [ns] as the keyword arguments of
@@ -297,6 +304,7 @@ class Simulation:
             hops=self.hops.stats(),
             saturation=self.saturation,
             stray_messages=self.strays,
+            malformed_messages=self.malformed_messages,
         )
 
     def _boundary(self) -> Boundary:

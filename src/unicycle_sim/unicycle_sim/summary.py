@@ -10,7 +10,8 @@ of wall time] (:class:`~unicycle_sim.pacing.PeriodStats`) or null when nothing w
 Format 2 added ``deadline_miss_rate``, ``tick_lateness_ms``, ``step_delay_ms`` and
 ``hop_latency_ms`` to format 1's keys, which keep their meaning. Format 3 added
 ``saturation`` (:class:`SaturationSummary`: the steps in which the simulator saturated a
-robot's command into its limits) and ``stray_messages`` (StepCommands of another run id,
+robot's command into its limits), ``stray_messages`` (StepCommands of another run id,
+ignored) and ``malformed_messages`` (messages on a step_cmd topic that were no StepCommand,
 ignored).
 """
 
@@ -118,7 +119,7 @@ class RunSummary:
     of a step (:class:`~unicycle_sim.pacing.HopStats`; the split into hops in real time
     only, when the controllers share the simulator's clock). ``saturation`` the steps in which
     the simulator's robot limits acted, per robot; ``stray_messages`` the StepCommands of
-    another run id it ignored.
+    another run id it ignored, ``malformed_messages`` the messages that were no StepCommand.
     """
 
     scenario: str
@@ -142,6 +143,7 @@ class RunSummary:
     hops: HopStats | None = None
     saturation: SaturationSummary | None = None
     stray_messages: int = 0
+    malformed_messages: int = 0
 
     @classmethod
     def of(
@@ -164,6 +166,7 @@ class RunSummary:
         hops: HopStats | None = None,
         saturation: SaturationCounter | None = None,
         stray_messages: int = 0,
+        malformed_messages: int = 0,
     ) -> RunSummary:
         """A summary with the derived rates (steps/s and sim s per wall s, as the log reports
         them: over ``max(wall_time, 1 ns)``)."""
@@ -190,6 +193,7 @@ class RunSummary:
             hops=hops,
             saturation=None if saturation is None else SaturationSummary.of(saturation),
             stray_messages=int(stray_messages),
+            malformed_messages=int(malformed_messages),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -219,6 +223,7 @@ class RunSummary:
             'hop_latency_ms': None if self.hops is None else self.hops.to_dict(),
             'saturation': None if self.saturation is None else self.saturation.to_dict(),
             'stray_messages': self.stray_messages,
+            'malformed_messages': self.malformed_messages,
         }
 
     def log_lines(self, contact_distance: float) -> list[str]:
@@ -266,6 +271,10 @@ class RunSummary:
             lines.append(
                 f'ignored {self.stray_messages} StepCommands of another run id (another stack '
                 'on this ROS domain?)'
+            )
+        if self.malformed_messages:
+            lines.append(
+                f'ignored {self.malformed_messages} messages on step_cmd that were no StepCommand'
             )
         hops = self.hops
         if hops is not None and hops.round_trip is not None:
