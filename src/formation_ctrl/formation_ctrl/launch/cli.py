@@ -427,8 +427,6 @@ def node_main(role: str, argv: Sequence[str]) -> int:
             option = '--' + name.replace('_', '-')
             why = _WHY_NOT.get((role, name), f'it is an option of {_titles(roles)} only')
             return _fail(prog, f'{option} does not apply to {_title(role)}: {why}')
-    if args.run_id is not None and 'run_id' not in ROLES[role].parameters:
-        return _fail(prog, f'--run-id does not apply to {_title(role)}: it has no run_id yet')
     try:
         params = [NodeParam.parse(text, role) for text in args.param]
         spec = StackSpec.create(args.scenario, record=False, params=params, **options)  # type: ignore[arg-type]
