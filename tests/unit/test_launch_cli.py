@@ -153,6 +153,8 @@ def test_a_node_start_refuses_what_does_not_apply_to_the_node(capsys, role, args
         ('virtual_center', ['--param', 'lead_time:=0.2'], 'virtual_center',
          {'params': ['virtual_center:lead_time:=0.2']}),
         ('virtual_center', ['--run-id', '9'], 'virtual_center', {'run_id': 9}),
+        ('controller', ['3', '--run-id', '9'], 'controller3', {'run_id': 9}),
+        ('sim', ['--run-id', '9'], 'sim', {'run_id': 9}),
     ],
 )  # fmt: skip
 def test_a_node_start_runs_exactly_the_process_run_would(monkeypatch, role, args, name, options):
