@@ -132,7 +132,7 @@ def test_a_neighbour_added_at_run_time_is_heard_from_its_step_and_its_history_is
     stack, probe
 ):
     """Edge 1-3 added mid-run: robots 1 and 3 subscribe to each other then, receive the other's
-    transient-local history (old steps: dropped, not counted as rejected) and the run equals
+    transient-local history (old-step: dropped, not counted as rejected) and the run equals
     the reference fed the same schedule."""
     from formation_msgs.srv import ChangeFormation
 
@@ -160,5 +160,5 @@ def test_a_neighbour_added_at_run_time_is_heard_from_its_step_and_its_history_is
     for i, j in ((1, 3), (3, 1)):
         log = stack.log(f'controller{i}')
         assert f'run-time change 1 applied (from step {reply.step}): neighbours now' in log
-        old = re.search(rf'robot {j} old step (\d+)', log)
+        old = re.search(rf'robot {j} old-step (\d+)', log)
         assert old and int(old[1]) > 0, log[-2000:]
