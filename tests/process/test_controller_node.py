@@ -348,3 +348,36 @@ def test_a_reference_with_a_non_finite_value_is_rejected(context):
     node.reference_callback(serialize_message(msg))
     assert node.refs == {} and node.trust.counts == {(0, 'non-finite'): 1}
     node.destroy_node()
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_sensed_poses_are_those_of_the_step_in_lockstep_and_the_newest_in_real_time(
+    context, lockstep
+):
+    from formation_ctrl.ros import wire
+
+    path = str(CONFIG / 'crossing_paths.yaml')
+    node = controller(
+        context, '/robot1', ('scenario', path), ('robot_id', 1), ('lockstep', lockstep)
+    )
+    assert node.others == (2, 3, 4)
+    assert {f'/robot{j}/odom' for j in (2, 3, 4)} <= {s.topic_name for s in node.subscriptions}
+
+    def sense(j: int, step: int) -> None:
+        odom = wire.OdometryWriter('world', f'robot{j}/base_link')
+        node.sensed_callback(j, odom.encode(step * 50_000_000, j + 0.01 * step, -j, 0.0, 0, 0))
+
+    for j in (2, 3):
+        for step in (0, 2, 1):
+            sense(j, step)
+    if lockstep:
+        assert node._sensed(1) is None  # robot 4's pose of step 1 is missing
+        sense(4, 1)
+        assert node._sensed(1) == [
+            (2, (2.01, -2.0, 0.0)),
+            (3, (3.01, -3.0, 0.0)),
+            (4, (4.01, -4.0, 0.0)),
+        ]
+    else:
+        assert node._sensed(5) == [(2, (2.02, -2.0, 0.0)), (3, (3.02, -3.0, 0.0))]
+    node.destroy_node()
