@@ -232,11 +232,16 @@ def test_real_time_twists_above_the_robot_limits_move_the_robots_only_as_fast_as
     probe.wait_for(
         lambda: all(p.get_subscription_count() for p in twist_pubs.values()), 30, 'cmd_vel'
     )
-    for i, pub in twist_pubs.items():
-        msg = Twist()
-        msg.linear.x, msg.angular.z = 3.0 * i, -7.0
-        pub.publish(msg)
-    probe.wait_for(lambda: all(len(o) > 30 for o in odom.values()), 30, '30 real-time steps')
+
+    def drive() -> bool:
+        """Send every robot's Twist (again: the simulator drops those before its start)."""
+        for i, pub in twist_pubs.items():
+            msg = Twist()
+            msg.linear.x, msg.angular.z = 3.0 * i, -7.0
+            pub.publish(msg)
+        return all(len(o) > 30 for o in odom.values())
+
+    probe.wait_for(drive, 30, '30 real-time steps')
     stack.signal('sim', signal.SIGINT)
     stack.wait('sim', 30)
     for i in scenario.robot_ids:
