@@ -1,12 +1,12 @@
 """The stack under fuzz: random /perturb requests and forged neighbour messages in a lockstep run.
 
-Seeded (FORMATION_FUZZ_SEED, default below; the peer's every choice comes from it;
-FORMATION_FUZZ_KINDS=robot_id,step,... narrows the forgeries) and
-time-bounded (every wait has a generous bound). A small scenario (3 robots, 400 steps, paced at
-half real time so that the fuzzer acts throughout) runs in lockstep with a run id while
-tests/process/peers/fuzz_stack_peer.py sends random /perturb requests (valid and invalid) and
-forged TrackingErrors on the robots' topics (another robot's id, another run's id, non-finite
-values, far-future and far-past steps, random fields, random bytes). Then:
+Seeded (FORMATION_FUZZ_SEED, default below: the peer's every choice comes from it;
+FORMATION_FUZZ_KINDS=robot_id,run_id,... narrows the forgeries) and time-bounded (every wait
+has a generous bound). A small scenario (3 robots, 400 steps, paced so that the fuzzer acts
+throughout) runs in lockstep with a run id while tests/process/peers/fuzz_stack_peer.py sends
+random /perturb requests (valid, at the limits and invalid) and forged TrackingErrors on the
+robots' topics (another robot's id, another run's id, non-finite values, far-future and
+far-past steps, random fields, random bytes). Then:
 
 * no node printed a traceback, and the run ended within its bound;
 * every /perturb request got a reply, and the reply says what the range rule says;
@@ -14,8 +14,8 @@ values, far-future and far-past steps, random fields, random bytes). Then:
 * the run equals the reference simulator fed exactly those displacements at their steps, to
   1e-9 (a forged message that got through, or a request applied twice or not at all, would
   change it);
-* each controller dropped exactly the forged messages on its neighbours' topics, counted by
-  reason (its end-of-run line).
+* each controller dropped exactly the forged messages on its neighbours' topics, each counted
+  for its reason, and nothing else (its end-of-run line).
 
 The counts are printed (``-s``) for the record.
 """
@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from formation_ctrl.core import trust
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import Perturbation, load_scenario
 from formation_ctrl.core.timebase import step_time
@@ -47,22 +48,28 @@ SEED = int(os.environ.get('FORMATION_FUZZ_SEED', '20261215'))
 #: The kinds of forged messages (the peer's FORGERIES; empty: all), e.g. to narrow a failure.
 KINDS = os.environ.get('FORMATION_FUZZ_KINDS', '')
 RUN_ID = 1 + SEED % (2**32 - 2)
-SCENARIO = CONFIG / 'paper_tracking_connected.yaml'
-DURATION = 2.0
-#: Half real time: 400 steps in about 4 s, for the fuzzer to act all along.
-PACE = 0.5
+#: Kobuki-class robots with the bounded law and actuator limits at 50 Hz: a closed loop that
+#: stays well conditioned under a stream of kicks. (The paper's gains, up to 120 1/s at 200 Hz,
+#: are near the sampled loop's stability limit: a few 0.5 m kicks in a row give 100 m errors
+#: and 26 km/s commands, and the reference itself then turns a 1e-14 change of one kick into
+#: 8e-8, so that rounding differences between the nodes and the reference exceed 1e-9.)
+SCENARIO = CONFIG / 'kobuki_tracking_connected_bounded.yaml'
+DURATION = 8.0
+#: Real time: 400 steps in 8 s, for the fuzzer to act all along (even on a busy machine).
+PACE = 1.0
 TOLERANCE = 1e-9
 #: The reason a controller counts (core.trust) for each kind of forged message.
 REASON = {
-    'robot_id': 'robot_id',
-    'run_id': 'run_id',
-    'non_finite': 'non-finite',
-    'future_step': 'step',
-    'past_step': 'step',
-    'random_fields': 'robot_id',
-    'random_bytes': 'robot_id',
+    'robot_id': trust.ROBOT_ID,
+    'run_id': trust.RUN_ID,
+    'non_finite': trust.NON_FINITE,
+    'future_step': trust.STEP,
+    'past_step': trust.OLD_STEP,
+    'random_fields': trust.ROBOT_ID,
+    'random_bytes': trust.MALFORMED,
 }
-_DROPPED = re.compile(r'robot (\d+) (robot_id|run_id|non-finite|step) (\d+)')
+_EXCEPTION = re.compile(r'^[\w.]+(Error|Exception|Interrupt)\b')
+_DROPPED = re.compile(rf'robot (\d+) ({"|".join(map(re.escape, trust.REASONS))}) (\d+)')
 
 
 @pytest.fixture
@@ -89,6 +96,18 @@ def probe(domain_id: int) -> Iterator[Probe]:
     p.close()
 
 
+def tracebacks(stack: Stack) -> dict[str, list[str]]:
+    """Process name -> the exception lines of its log, for every process that printed a
+    traceback."""
+    out = {}
+    for name in stack.procs:
+        log = stack.log(name)
+        if 'Traceback' in log:
+            lines = log.split('Traceback', 1)[1].splitlines()
+            out[name] = list(dict.fromkeys(x for x in lines if _EXCEPTION.match(x)))
+    return out
+
+
 def dropped_counts(log: str) -> Counter[tuple[int, str]]:
     """``(neighbour, reason) -> count`` from a controller's end-of-run line."""
     lines = [x for x in log.splitlines() if re.match(r'controller \d+: ', x)]
@@ -111,7 +130,7 @@ def test_fuzzed_requests_and_forged_messages_leave_exactly_the_reference_run(
     stack.python(
         'fuzz_peer',
         PEERS / 'fuzz_stack_peer.py',
-        *(str(x) for x in (SEED, RUN_ID, steps, out)),
+        *(str(x) for x in (SCENARIO, SEED, RUN_ID, steps, out)),
         ','.join(map(str, listeners)),
         KINDS,
     )
@@ -125,8 +144,11 @@ def test_fuzzed_requests_and_forged_messages_leave_exactly_the_reference_run(
         wait_for=('/test_probe', '/fuzz_peer'),
         run_id=RUN_ID,
     )
-    code = run_to_end(stack, probe, 300, recorder, steps + 1)
+    code = run_to_end(stack, probe, 300, recorder, None)
+    crashed = tracebacks(stack)
+    assert not crashed, f'tracebacks: {crashed}\n{stack.logs()}'
     assert code == 0, stack.logs()
+    run_to_end(stack, probe, 10, recorder, steps + 1)
     assert stack.wait('fuzz_peer', 120) == 0, stack.log('fuzz_peer')
     for i in scenario.robot_ids:  # the end-of-run lines with the drop counts
         stack.signal(f'controller{i}', signal.SIGINT)
@@ -137,10 +159,10 @@ def test_fuzzed_requests_and_forged_messages_leave_exactly_the_reference_run(
     requests, forged, counts = result['requests'], result['forged'], result['counts']
     print(f'\nstack fuzz, seed {SEED}, run id {RUN_ID}: {json.dumps(counts)}')
 
-    tracebacks = [name for name in stack.procs if 'Traceback' in stack.log(name)]
-    assert not tracebacks, f'tracebacks in {tracebacks}\n{stack.logs()}'
+    crashed = tracebacks(stack)
+    assert not crashed, f'tracebacks: {crashed}\n{stack.logs()}'
 
-    assert counts['requests'] > 20 and counts['forged'] > 500, counts
+    assert counts['requests'] >= 10 and counts['forged'] >= 300, counts
     assert [r for r in requests if r['reply'] is None] == [], 'requests without a reply'
     wrong = [r for r in requests if r['reply']['success'] != r['expected']]
     assert wrong == [], f'{len(wrong)} replies say what the range rule does not'

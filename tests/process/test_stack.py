@@ -340,3 +340,38 @@ def test_in_real_time_a_silent_controller_stops_its_robot_and_its_neighbour_carr
     assert stack.log('controller2').count('neighbour 3: no tracking error') == 1
     status = recorder.messages('/robot2/status')
     assert status[-1].missing_neighbours == 1 and killed_at > 0
+
+
+HALF_TURN_XFAIL = pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason='the range rule (core.perturbation, the simulator) accepts |dtheta| up to 100 rad, '
+    'but a controller follows its heading from odometry quaternions (modulo 2 pi; '
+    'core.controller_core.HeadingUnwrapper takes the branch nearest the last heading), so a '
+    'kick of more than half a turn leaves its continuous heading, and its heading error, a '
+    "multiple of 2 pi away from the reference simulator's, which adds dtheta as it is",
+)
+
+
+@pytest.mark.parametrize(
+    'dtheta',
+    [3.0, pytest.param(4.0, marks=HALF_TURN_XFAIL), pytest.param(100.0, marks=HALF_TURN_XFAIL)],
+)
+def test_a_heading_kick_gives_the_reference_run(stack, probe, dtheta):
+    path = CONFIG / 'kobuki_tracking_connected_bounded.yaml'
+    scenario = dataclasses.replace(load_scenario(path), perturbations=())
+    duration = 6.0
+    recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
+    start_stack(stack, path, scenario, lockstep=True, duration=duration, rate=2.0)
+    probe.wait_for(lambda: steps_seen(recorder, 1) > 20, 60, 'the run to be under way')
+    reply = probe.call(Perturb, '/perturb', Perturb.Request(robot_id=1, dtheta=dtheta))
+    assert reply.success, reply.message
+    steps = round(duration * scenario.control_rate)
+    assert run_to_end(stack, probe, 120, recorder, steps + 1) == 0
+    (event,) = recorder.messages('/perturbations')
+    assert (event.robot_id, event.dtheta) == (1, dtheta)
+    reference = perturbed_reference(scenario, 1, 0.0, 0.0, dtheta, event.step, duration)
+    for col, i in enumerate(scenario.robot_ids):
+        _, poses = recorder.poses(i)
+        deviation = np.max(np.abs(poses[:, :2] - reference.poses[:, :2, col]))
+        assert deviation < TOLERANCE, f'robot {i}: largest position deviation {deviation:.3g}'

@@ -1,29 +1,30 @@
 """The stack fuzzer (tests/fuzz/test_stack_fuzz.py): random /perturb requests and forged
 neighbour messages while a lockstep run goes on, every choice from one seeded generator.
 
-usage: fuzz_stack_peer.py SEED RUN_ID STEPS OUT_JSON LISTENERS [KINDS]
-  Node ``/fuzz_peer``. It follows the run through /robot1/odom (its progress ``k``: the
-  newest step seen) and, from step 5 (and once its publisher on robot j's topic has matched
-  LISTENERS[j - 1] subscriptions, a comma-separated count per robot: forged messages must
-  reach every listener) until ``STEPS - 60``, every 10 ms:
+usage: fuzz_stack_peer.py SCENARIO SEED RUN_ID STEPS OUT_JSON LISTENERS [KINDS]
+  Node ``/fuzz_peer``, for the robots of the scenario file SCENARIO. It follows the run
+  through /robot1/odom (its progress ``k``: the newest step seen) and from step 5 (once its
+  publisher on robot j's topic has matched LISTENERS[j - 1] subscriptions, a comma-separated
+  count per robot: forged messages must reach every listener) until ``STEPS - 60``, every
+  10 ms:
 
   * sends a batch of forged messages on the robots' ``robot{j}/tracking_error`` topics (with
     the stack's QoS: the controllers' transient-local subscriptions match no volatile writer;
-    KINDS, comma-separated, default all of :data:`FORGERIES`), each of which the controllers' trust
-    checks (formation_ctrl.core.trust) must drop: another robot's id, another run's id, a
-    non-finite value, a step far in the future or (from step 100) far in the past, random
+    KINDS, comma-separated, default all of :data:`FORGERIES`), each of which the controllers'
+    trust checks (formation_ctrl.core.trust) must drop: another robot's id, another run's id,
+    a non-finite value, a step far in the future or (from step 100) far in the past, random
     fields behind a valid header and frame id (the robot id never j), random bytes of a
     TrackingError's size;
-  * with probability 1/4, a /perturb request: valid (a robot of 1..3, |dx|, |dy| <= 0.5 m,
-    |dtheta| <= 0.3 rad: larger and more frequent kicks make the closed loop amplify the
-    rounding differences between the nodes and the reference past 1e-9) or not (ids 0, 4 or
-    huge; NaN or infinite fields; just beyond the range of formation_ctrl.core.perturbation;
-    1e300), with the answer it must get.
+  * with probability 1/4, a /perturb request: valid (one of the robots, |dx|, |dy| <= 1.5 m,
+    |dtheta| <= HEADING_KICK; or dx or dy at the limit of formation_ctrl.core.perturbation,
+    1000 m) or not (ids 0, one past the last, 99, 2^32 - 1; NaN or infinite fields; just
+    beyond the limit; 1e300), with the answer it must get.
 
-  Then it waits for every reply (30 s) and for every forged message to be acknowledged, and
-  writes OUT_JSON: ``requests`` (each with the request, ``expected``, the reply or null),
-  ``forged`` (topic -> kind -> count) and ``counts`` (with ``matched``: the subscriptions each
-  forging publisher had matched when forging began); prints the counts; exits 0.
+  It stops early when no odometry came for 15 s (the run stopped short). Then it waits for
+  every reply (30 s) and for every forged message to be acknowledged, and writes OUT_JSON:
+  ``requests`` (each with the request, ``expected``, the reply or null), ``forged`` (topic ->
+  kind -> count) and ``counts`` (with ``matched``: the subscriptions each forging publisher
+  had matched when forging began); prints the counts; exits 0.
 """
 
 from __future__ import annotations
@@ -51,21 +52,28 @@ from formation_ctrl.core.perturbation import (
     check_displacement,
     check_robot_id,
 )
+from formation_ctrl.core.scenario import Scenario, load_scenario
 from formation_ctrl.ros import interfaces as ifc
 from formation_ctrl.ros.qos import profile
 from formation_msgs.msg import TrackingError
 from formation_msgs.srv import Perturb
 
-ROBOTS = (1, 2, 3)
-PERIOD_NS = 5_000_000
 START, STOP_BEFORE, FAR_PAST_FROM = 5, 60, 100
 #: Steps of the trusted window (core.trust: 64) and a margin.
 PAST_MARGIN = 80
 TICK = 0.01
+#: The run counts as stopped short after this long without odometry [s].
+STALL = 15.0
 BATCH = 8
 REQUEST_CHANCE = 0.25
 MAX_U32 = 2**32 - 1
 MAX_U64 = 2**64 - 1
+#: Heading kicks stay below half a turn per step (valid ones: 0.5 rad each, a few per step at
+#: most): the controllers follow their heading through odometry quaternions (modulo 2 pi,
+#: core.controller_core.HeadingUnwrapper), so a larger kick, which the range rule accepts up to
+#: 100 rad, gives a run that is not the reference's (tests/process/test_stack.py,
+#: test_a_heading_kick_of_more_than_half_a_turn_...).
+HEADING_KICK = 0.5
 FORGERIES = (
     'robot_id',
     'run_id',
@@ -77,29 +85,34 @@ FORGERIES = (
 )
 
 
-def expected_success(robot_id: int, dx: float, dy: float, dtheta: float) -> bool:
+def expected_success(
+    robots: tuple[int, ...], robot_id: int, dx: float, dy: float, dtheta: float
+) -> bool:
     """Whether the simulator must accept the request (the range rule, then a known robot)."""
     try:
         check_displacement(check_robot_id(robot_id), dx, dy, dtheta)
     except PerturbationRangeError:
         return False
-    return robot_id in ROBOTS
+    return robot_id in robots
 
 
 class Fuzzer:
     def __init__(
         self,
+        scenario: Scenario,
         seed: int,
         run_id: int,
         steps: int,
         listeners: tuple[int, ...],
         kinds: tuple[str, ...],
     ) -> None:
+        self.robots, self.period_ns = scenario.robot_ids, scenario.period_ns
         self.rng = random.Random(seed)
-        self.listeners = dict(zip(ROBOTS, listeners, strict=True))
+        self.listeners = dict(zip(self.robots, listeners, strict=True))
         self.run_id, self.steps, self.kinds = run_id, steps, kinds
         self.node = rclpy.create_node('fuzz_peer')
         self.k = -1
+        self.last_odom = time.monotonic()
         self.node.create_subscription(
             Odometry, '/robot1/odom', self.odom_callback, profile(ifc.ODOM), raw=True
         )
@@ -107,12 +120,12 @@ class Fuzzer:
             j: self.node.create_publisher(
                 TrackingError, f'/robot{j}/tracking_error', profile(ifc.TRACKING_ERROR)
             )
-            for j in ROBOTS
+            for j in self.robots
         }
         self.client = self.node.create_client(Perturb, '/perturb')
         self.requests: list[dict[str, Any]] = []
         self.forged: dict[str, Counter[str]] = {
-            f'/robot{j}/tracking_error': Counter() for j in ROBOTS
+            f'/robot{j}/tracking_error': Counter() for j in self.robots
         }
         self.sending = True
         #: Subscriptions each forging publisher had matched when forging began.
@@ -126,11 +139,16 @@ class Fuzzer:
 
     def odom_callback(self, data: bytes) -> None:
         self.k += 1
+        self.last_odom = time.monotonic()
+
+    def stalled(self) -> bool:
+        """Whether the run stopped short (no odometry for STALL s since the first)."""
+        return self.k >= 0 and time.monotonic() - self.last_odom > STALL
 
     def error(self, j: int, step: int) -> TrackingError:
         msg = TrackingError()
         msg.header.frame_id = 'world'
-        sec, nanosec = divmod(step * PERIOD_NS, 10**9)
+        sec, nanosec = divmod(step * self.period_ns, 10**9)
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec % 2**31, nanosec
         msg.robot_id, msg.run_id, msg.step = j, self.run_id, step
         msg.ex, msg.ey = self.rng.uniform(-5, 5), self.rng.uniform(-5, 5)
@@ -141,7 +159,7 @@ class Fuzzer:
         rng, k = self.rng, self.k
         msg = self.error(j, step=k)
         if kind == 'robot_id':
-            msg.robot_id = rng.choice([0, *(i for i in ROBOTS if i != j), j + 3, MAX_U32])
+            msg.robot_id = rng.choice([0, *(i for i in self.robots if i != j), j + 3, MAX_U32])
         elif kind == 'run_id':
             msg.run_id = rng.choice([x for x in (1, self.run_id + 1, MAX_U32) if x != self.run_id])
         elif kind == 'non_finite':
@@ -166,19 +184,28 @@ class Fuzzer:
 
     def request(self) -> None:
         rng = self.rng
-        robot, dx, dy, dtheta = rng.choice(ROBOTS), 0.0, 0.0, 0.0
-        what = rng.choice(['valid', 'valid', 'valid', 'robot', 'non_finite', 'huge'])
+        robot, dx, dy, dtheta = rng.choice(self.robots), 0.0, 0.0, 0.0
+        what = rng.choice(['valid', 'valid', 'valid', 'edge', 'robot', 'non_finite', 'huge'])
         if what == 'valid':
-            dx, dy, dtheta = rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)
+            dx, dy, dtheta = (
+                rng.uniform(-1.5, 1.5),
+                rng.uniform(-1.5, 1.5),
+                rng.uniform(-HEADING_KICK, HEADING_KICK),
+            )
         elif what == 'robot':
-            robot, dx = rng.choice([0, 4, 99, MAX_U32]), rng.uniform(-1, 1)
+            robot, dx = rng.choice([0, max(self.robots) + 1, 99, MAX_U32]), rng.uniform(-1, 1)
         else:
-            fields = [rng.uniform(-1, 1) for _ in range(3)]
-            bad = {
-                'non_finite': [math.nan, math.inf, -math.inf],
-                'huge': [MAX_SHIFT * (1 + 1e-12), -1e300, 1e308, MAX_TURN + 0.5],
-            }[what]
-            fields[rng.randrange(3)] = rng.choice(bad)
+            fields = [rng.uniform(-HEADING_KICK, HEADING_KICK) for _ in range(3)]
+            # No heading kick at the limit (100 rad): see HEADING_KICK.
+            field = rng.randrange(2 if what == 'edge' else 3)
+            bound = MAX_TURN if field == 2 else MAX_SHIFT
+            fields[field] = rng.choice(
+                {
+                    'edge': [bound, -bound],
+                    'non_finite': [math.nan, math.inf, -math.inf],
+                    'huge': [bound * (1 + 1e-12), -bound * (1 + 1e-12), -1e300, 1e308],
+                }[what]
+            )
             dx, dy, dtheta = fields
         entry: dict[str, Any] = {
             'kind': what,
@@ -186,7 +213,7 @@ class Fuzzer:
             'dx': dx,
             'dy': dy,
             'dtheta': dtheta,
-            'expected': expected_success(robot, dx, dy, dtheta),
+            'expected': expected_success(self.robots, robot, dx, dy, dtheta),
             'sent_at_step': self.k,
             'reply': None,
         }
@@ -212,7 +239,7 @@ class Fuzzer:
             self.sending = False
             return
         for _ in range(BATCH):
-            j = self.rng.choice(ROBOTS)
+            j = self.rng.choice(self.robots)
             kinds = [x for x in self.kinds if x != 'past_step' or self.k >= FAR_PAST_FROM]
             kind = self.rng.choice(kinds)
             self.pubs[j].publish(self.forge(j, kind))
@@ -230,15 +257,16 @@ class Fuzzer:
 
 
 def main() -> int:
-    seed, run_id, steps, out = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-    listeners = tuple(int(n) for n in sys.argv[5].split(','))
-    kinds = tuple(sys.argv[6].split(',')) if len(sys.argv) > 6 and sys.argv[6] else FORGERIES
+    scenario = load_scenario(sys.argv[1])
+    seed, run_id, steps, out = int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+    listeners = tuple(int(n) for n in sys.argv[6].split(','))
+    kinds = tuple(sys.argv[7].split(',')) if len(sys.argv) > 7 and sys.argv[7] else FORGERIES
     rclpy.init()
-    fuzzer = Fuzzer(seed, run_id, steps, listeners, kinds)
+    fuzzer = Fuzzer(scenario, seed, run_id, steps, listeners, kinds)
     executor = SingleThreadedExecutor()
     executor.add_node(fuzzer.node)
     print(f'fuzz_peer: seed {seed}, run id {run_id}, kinds {",".join(kinds)}', flush=True)
-    fuzzer.spin_until(executor, lambda: not fuzzer.sending, 600)
+    fuzzer.spin_until(executor, lambda: not fuzzer.sending or fuzzer.stalled(), 600)
     replied = fuzzer.spin_until(
         executor, lambda: all(r['reply'] is not None for r in fuzzer.requests), 30
     )
@@ -247,6 +275,7 @@ def main() -> int:
     counts = {
         'requests': len(requests),
         'expected_accepted': sum(r['expected'] for r in requests),
+        'requests_by_kind': dict(Counter(r['kind'] for r in requests)),
         'accepted': sum(bool(r['reply'] and r['reply']['success']) for r in requests),
         'refused': sum(bool(r['reply'] and not r['reply']['success']) for r in requests),
         'unanswered': sum(r['reply'] is None for r in requests),
@@ -255,6 +284,7 @@ def main() -> int:
         'all_replied': replied,
         'all_acked': acked,
         'last_step_seen': fuzzer.k,
+        'stalled': fuzzer.stalled(),
         'matched': fuzzer.matched,
     }
     Path(out).write_text(
