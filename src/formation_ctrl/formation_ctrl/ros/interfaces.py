@@ -161,7 +161,7 @@ CMD_VEL = Topic(
     STACK,
     True,
     'controller',
-    'the same command as Twist, real time only, for external drivers',
+    'the same command as Twist (TwistStamped with cmd_vel_stamped), real time only, for drivers',
 )
 STATUS = Topic(
     'status',
@@ -169,7 +169,8 @@ STATUS = Topic(
     STACK,
     True,
     'controller',
-    'v, omega, desired values, mu_i, share of V, missing neighbours, saturation (decimated)',
+    'v, omega, desired values, mu_i, share of V, missing neighbours, saturation, safety '
+    'filter, rejected and stray messages (decimated)',
 )
 VIRTUAL_CENTER = Topic(
     'virtual_center',
