@@ -54,7 +54,8 @@ def test_every_controller_subscribes_to_its_odometry_the_centre_and_its_neighbou
     probe.wait_for(all_up, 60, 'every controller in the graph')
     for i in scenario.robot_ids:
         neighbours = {c.neighbour for c in scenario.couplings(i)}
-        expected = {f'/robot{i}/odom', '/virtual_center'} | {
+        # The references and the run-time formation changes (latched), both of the centre.
+        expected = {f'/robot{i}/odom', '/virtual_center', '/formation_changes'} | {
             f'/robot{j}/tracking_error' for j in neighbours
         }
         # /clock is the subscription of rclpy's time source (use_sim_time), not the controller's.
@@ -126,7 +127,8 @@ def test_a_perturbation_by_service_displaces_the_robot_as_the_reference_predicts
     ('request_fields', 'fragment'),
     [
         ({'robot_id': 9, 'dx': 1.0}, 'unknown robot 9'),
-        ({'robot_id': 0, 'dx': 1.0}, 'unknown robot 0'),
+        ({'robot_id': 0, 'dx': 1.0}, 'robot_id=0 is not a robot id'),
+        ({'robot_id': 2**32 - 1, 'dy': 1.0}, 'unknown robot 4294967295'),
         ({'robot_id': 1, 'dx': math.nan}, 'dx=nan is not a finite number'),
         ({'robot_id': 2, 'dtheta': math.inf}, 'dtheta=inf is not a finite number'),
     ],
