@@ -438,7 +438,7 @@ OUT_OF_RANGE = [
     ({'robot_id': 0, 'dx': 1.0}, 'robot_id=0 is not a robot id'),
     ({'robot_id': 1, 'dx': math.nextafter(MAX_SHIFT, math.inf)}, 'dx=1000 is out of range'),
     ({'robot_id': 2, 'dy': -1.7976931348623157e308}, 'dy=-1.79769e+308 is out of range'),
-    ({'robot_id': 3, 'dtheta': math.nextafter(MAX_TURN, math.inf)}, 'dtheta=100 is out of'),
+    ({'robot_id': 3, 'dtheta': math.nextafter(MAX_TURN, math.inf)}, 'dtheta=3 is out of'),
     ({'robot_id': 1, 'dx': math.nan}, 'dx=nan is not a finite number'),
     ({'robot_id': 1, 'dtheta': -math.inf}, 'dtheta=-inf is not a finite number'),
 ]

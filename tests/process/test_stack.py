@@ -344,21 +344,7 @@ def test_in_real_time_a_silent_controller_stops_its_robot_and_its_neighbour_carr
     assert status[-1].missing_neighbours == 1 and killed_at > 0
 
 
-HALF_TURN_XFAIL = pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason='the range rule (core.perturbation, the simulator) accepts |dtheta| up to 100 rad, '
-    'but a controller follows its heading from odometry quaternions (modulo 2 pi; '
-    'core.controller_core.HeadingUnwrapper takes the branch nearest the last heading), so a '
-    'kick of more than half a turn leaves its continuous heading, and its heading error, a '
-    "multiple of 2 pi away from the reference simulator's, which adds dtheta as it is",
-)
-
-
-@pytest.mark.parametrize(
-    'dtheta',
-    [3.0, pytest.param(4.0, marks=HALF_TURN_XFAIL), pytest.param(100.0, marks=HALF_TURN_XFAIL)],
-)
+@pytest.mark.parametrize('dtheta', [3.0, -3.0])
 def test_a_heading_kick_gives_the_reference_run(stack, probe, dtheta):
     path = CONFIG / 'kobuki_tracking_connected_bounded.yaml'
     scenario = dataclasses.replace(load_scenario(path), perturbations=())
@@ -366,6 +352,11 @@ def test_a_heading_kick_gives_the_reference_run(stack, probe, dtheta):
     recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
     start_stack(stack, path, scenario, lockstep=True, duration=duration, rate=2.0)
     probe.wait_for(lambda: steps_seen(recorder, 1) > 20, 60, 'the run to be under way')
+    # Half a turn or more at once is refused (a controller sees its heading modulo 2 pi: the
+    # run was 3.0 m off the reference after a 4 rad kick, 1.8 m after 100 rad).
+    for too_far in (4.0, 100.0, -3.5):
+        refused = probe.call(Perturb, '/perturb', Perturb.Request(robot_id=1, dtheta=too_far))
+        assert not refused.success and '|dtheta| <= 3 rad' in refused.message, refused.message
     reply = probe.call(Perturb, '/perturb', Perturb.Request(robot_id=1, dtheta=dtheta))
     assert reply.success, reply.message
     steps = round(duration * scenario.control_rate)

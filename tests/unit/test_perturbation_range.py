@@ -22,7 +22,7 @@ from formation_ctrl.core.perturbation import (
     ('request_', 'expected'),
     [
         ((1, 0.5, -0.25, 0.1), Displacement(1, 0.5, -0.25, 0.1)),
-        ((MAX_ROBOT_ID, MAX_SHIFT, -MAX_SHIFT, -MAX_TURN), (MAX_ROBOT_ID, 1e3, -1e3, -100.0)),
+        ((MAX_ROBOT_ID, MAX_SHIFT, -MAX_SHIFT, -MAX_TURN), (MAX_ROBOT_ID, 1e3, -1e3, -3.0)),
         ((np.uint32(7), np.float64(1.0), 2, np.int64(-3)), (7, 1.0, 2.0, -3.0)),
         ((3, 0, 0), (3, 0.0, 0.0, 0.0)),
     ],
@@ -57,7 +57,7 @@ def test_a_robot_id_outside_the_unsigned_32_bit_range_is_refused_never_wrapped(r
     [
         (1e308, 0.0, 0.0, r'dx=1e\+308 is out of range: \|dx\| <= 1000 m'),
         (0.0, -1000.5, 0.0, r'dy=-1000.5 is out of range: \|dy\| <= 1000 m'),
-        (0.0, 0.0, 100.01, r'dtheta=100.01 is out of range: \|dtheta\| <= 100 rad'),
+        (0.0, 0.0, 3.01, r'dtheta=3.01 is out of range: \|dtheta\| <= 3 rad'),
         (math.nan, 0.0, 0.0, 'dx=nan is not a finite number'),
         (0.0, math.inf, 0.0, 'dy=inf is not a finite number'),
         (0.0, 0.0, -math.inf, 'dtheta=-inf is not a finite number'),

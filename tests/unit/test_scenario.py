@@ -370,6 +370,11 @@ INVALID: list[tuple[str, Mutation, str]] = [
         r'perturbations\[0\]\.robot: unknown robot id \(got 4\)',
     ),
     (
+        'perturbation turning half a turn or more',
+        _set('perturbations[0].dtheta', 4.0),
+        r'perturbations\[0\]\.dtheta: .*3.*\(got 4(\.0)?\)',
+    ),
+    (
         'perturbation after the end',
         _set('perturbations[0].time', 26.5),
         r'perturbations\[0\]\.time: time must be within \[0, duration = 26\.0\] s \(got 26\.5\)',

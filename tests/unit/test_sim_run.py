@@ -157,6 +157,29 @@ def test_a_bad_request_is_refused_and_queues_nothing(
     assert sim.perturbations.waiting == 0
 
 
+def test_the_turns_of_one_robot_at_one_step_add_up_to_at_most_the_largest_turn() -> None:
+    # A controller sees its heading modulo 2 pi: more than MAX_TURN (3 rad) at once at one step
+    # would be read as the complementary turn (core.perturbation), however it was split up.
+    sim = simulation()
+    sim.start(0)
+    assert sim.request(1, 0.0, 0.0, 2.0).success
+    assert sim.request(2, 0.0, 0.0, 3.0).success  # another robot: its own budget
+    refused = sim.request(1, 0.0, 0.0, 1.5)
+    assert not refused.success
+    assert refused.message == (
+        'rejected: robot 1 would turn by 3.5 rad at step 1 with the requests before this one: '
+        'at most 3 rad per step (a controller sees its heading modulo 2 pi); nothing changed'
+    )
+    assert sim.request(1, 0.0, 0.0, -3.0).success  # back to -1 rad in total
+    assert sim.perturbations.waiting == 3
+    boundary = take(sim)
+    turned = {d.robot: 0.0 for d, _ in boundary.displaced}
+    for d, _ in boundary.displaced:
+        turned[d.robot] += d.dtheta
+    assert turned == {1: -1.0, 2: 3.0}
+    assert sim.request(1, 0.0, 0.0, 3.0).success  # the next step has a budget of its own
+
+
 def test_a_request_after_the_end_is_refused() -> None:
     sim = simulation()
     sim.start(0)

@@ -40,6 +40,12 @@ class PerturbationQueue:
         """Queue a (validated) displacement for the next step boundary."""
         self._requested.append(Displacement(robot, dx, dy, dtheta, 'service'))
 
+    def turn_at(self, robot: int, k: int) -> float:
+        """The heading change [rad] already due for ``robot`` at step ``k``: its scheduled
+        displacements of that step and every request not applied yet."""
+        due = [*self._scheduled.get(k, ()), *self._requested]
+        return sum(d.dtheta for d in due if d.robot == robot)
+
     @property
     def waiting(self) -> int:
         """How many requested displacements have not taken effect yet."""

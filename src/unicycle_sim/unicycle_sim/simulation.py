@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from formation_ctrl.core.limits import SaturationCounter
+from formation_ctrl.core.perturbation import MAX_TURN
 from formation_ctrl.core.scenario import Scenario
 from unicycle_sim.collisions import Contact, ProximityMonitor
 from unicycle_sim.errors import PerturbationError
@@ -188,10 +189,18 @@ class Simulation:
             return Reply(False, f'rejected: {err}; nothing changed')
         if self.ended_at is not None:
             return Reply(False, 'rejected: the run has ended; nothing changed')
+        step = self.k + 1 if self.started else 0
+        turn = self.perturbations.turn_at(robot, step) + theta
+        if abs(turn) > MAX_TURN:
+            return Reply(
+                False,
+                f'rejected: robot {robot} would turn by {turn:g} rad at step {step} with the '
+                f'requests before this one: at most {MAX_TURN:g} rad per step (a controller '
+                'sees its heading modulo 2 pi); nothing changed',
+            )
         # The displacement acts on the state of the next step, before any controller sees it,
         # so the run stays a well-defined sampled-data run (and lockstep stays deterministic).
         self.perturbations.request(robot, x, y, theta)
-        step = self.k + 1 if self.started else 0
         t = step * self.timing.step_ns * 1e-9
         pose = self.fleet.pose(robot) + (x, y, theta)
         return Reply(

@@ -68,11 +68,9 @@ BATCH = 8
 REQUEST_CHANCE = 0.25
 MAX_U32 = 2**32 - 1
 MAX_U64 = 2**64 - 1
-#: Heading kicks stay below half a turn per step (valid ones: 0.5 rad each, a few per step at
-#: most): the controllers follow their heading through odometry quaternions (modulo 2 pi,
-#: core.controller_core.HeadingUnwrapper), so a larger kick, which the range rule accepts up to
-#: 100 rad, gives a run that is not the reference's (tests/process/test_stack.py,
-#: test_a_heading_kick_of_more_than_half_a_turn_...).
+#: Valid heading kicks are small (0.5 rad each, rarely more than one per step): the range rule
+#: (core.perturbation) allows 3 rad per robot and step in total, which the simulator enforces
+#: across requests, so the expected replies here stay those of check_displacement alone.
 HEADING_KICK = 0.5
 FORGERIES = (
     'robot_id',
@@ -196,7 +194,7 @@ class Fuzzer:
             robot, dx = rng.choice([0, max(self.robots) + 1, 99, MAX_U32]), rng.uniform(-1, 1)
         else:
             fields = [rng.uniform(-HEADING_KICK, HEADING_KICK) for _ in range(3)]
-            # No heading kick at the limit (100 rad): see HEADING_KICK.
+            # No heading kick at the limit (3 rad): two in one step would add up beyond it.
             field = rng.randrange(2 if what == 'edge' else 3)
             bound = MAX_TURN if field == 2 else MAX_SHIFT
             fields[field] = rng.choice(

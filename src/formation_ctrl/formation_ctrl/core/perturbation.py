@@ -5,7 +5,16 @@ A request names a robot by its id, an unsigned 32-bit integer ``0 < robot_id < 2
 to a small one), and displaces it by ``(dx, dy)`` [m; world frame] and ``dtheta`` [rad]: finite
 numbers with ``|dx|, |dy| <= MAX_SHIFT`` and ``|dtheta| <= MAX_TURN``, so that the poses, the
 tracking errors and the commands computed from them stay finite. The perturb client checks a
-request before sending it; the simulator checks what it receives with the same function.
+request before sending it; the simulator checks what it receives with the same function, and
+also that the turns acting on one robot at one step add up to at most ``MAX_TURN``.
+
+Why the turn is bounded below half a turn: a controller knows its robot's heading only from
+odometry quaternions, i.e. modulo 2 pi, and keeps it continuous by taking the branch nearest
+its prediction from the last command. A turn of half a turn or more at once cannot be told
+from its complement (4 rad looks like 4 - 2 pi), so the controller's continuous heading, and
+with it theta_e and the law, would end a multiple of 2 pi away from the simulated robot's (a
+lockstep run was 3.0 m off the reference after a 4 rad kick, 1.8 m after 100 rad). Any pose
+is still reachable: turn by at most 3 rad per step.
 """
 
 from __future__ import annotations
@@ -30,8 +39,8 @@ __all__ = [
 MAX_ROBOT_ID = 2**32 - 1
 #: Largest displacement along x or y [m] (a thousand metres: far beyond any scenario).
 MAX_SHIFT = 1e3
-#: Largest heading change [rad] (about 16 turns).
-MAX_TURN = 100.0
+#: Largest heading change at one step [rad]: below half a turn, with margin (module docstring).
+MAX_TURN = 3.0
 
 
 class PerturbationRangeError(FormationError, ValueError):

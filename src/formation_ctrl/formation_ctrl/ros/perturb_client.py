@@ -6,7 +6,7 @@ rejected, 2 on bad arguments and 3 if no simulator answered within the timeout (
 the service, then for the reply, each up to S seconds). The arguments are checked before
 anything is sent, with the simulator's rule (:mod:`formation_ctrl.core.perturbation`): ROBOT an
 unsigned 32-bit id (1..4294967295, never wrapped), DX and DY finite with |DX|, |DY| <= 1000 m,
-DTHETA finite with |DTHETA| <= 100 rad, S a positive finite number.
+DTHETA finite with |DTHETA| <= 3 rad (below half a turn), S a positive finite number.
 """
 
 from __future__ import annotations

@@ -12,6 +12,7 @@ from formation_ctrl.core.control_law import RobotGains
 from formation_ctrl.core.expressions import is_real_number
 from formation_ctrl.core.laws import LAWS, ControlLaw
 from formation_ctrl.core.limits import Limits, Wheels
+from formation_ctrl.core.perturbation import MAX_TURN
 from formation_ctrl.core.scenario.bounds import (
     FORMAT_VERSION,
     MAX_ANGLE,
@@ -373,7 +374,7 @@ def _parse_perturbations(
             for key, limit in (
                 ('dx', MAX_COORDINATE),
                 ('dy', MAX_COORDINATE),
-                ('dtheta', MAX_ANGLE),
+                ('dtheta', MAX_TURN),  # below half a turn: core.perturbation
             )
         )
         out.append(Perturbation(time, robot, dx, dy, dtheta))
