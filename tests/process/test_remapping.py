@@ -16,7 +16,6 @@ import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
-import pytest
 
 from formation_ctrl.core.reference import simulate_sampled
 from formation_ctrl.core.scenario import load_scenario
@@ -223,14 +222,6 @@ def test_a_stack_pushed_into_a_namespace_has_every_topic_and_service_under_it(st
     run_remapped(stack, probe, namespace_rules(ns), ns=ns, odom=odom, absent=root_names)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='unicycle_sim: its own wait list (wait_for_stack) and the command check of its '
-    'start-up gate name the nodes in the root namespace (gate.wait_list and '
-    'sim_node.gate_callback call controller_node_name(i) and stack_node_name(...) without the '
-    "node's namespace): in /fleet_a it waits for /robot1/controller ... /virtual_center until "
-    'startup_timeout',
-)
 def test_a_simulator_in_a_namespace_waits_for_the_stack_nodes_of_its_namespace(stack, probe):
     ns = '/fleet_a'
     spec = StackSpec.create(SCENARIO, lockstep=True, record=False, logs=stack.tmp_path)

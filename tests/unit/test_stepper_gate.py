@@ -54,6 +54,15 @@ def test_the_wait_list_is_the_named_nodes_then_the_stack_each_once(
     assert wait_list(extra, (1, 2), stack=stack) == expected
 
 
+def test_a_simulator_in_a_stack_namespace_waits_for_the_stack_of_that_namespace() -> None:
+    assert wait_list(['/recorder'], (1, 2), stack=True, stack_ns='/fleet_a') == [
+        '/recorder',
+        '/fleet_a/robot1/controller',
+        '/fleet_a/robot2/controller',
+        '/fleet_a/virtual_center',
+    ]
+
+
 def test_the_run_starts_when_every_node_is_present_and_every_link_is_matched() -> None:
     gate = StartupGate(STACK, TIMEOUT)
     decision = gate.decide(S, {*STACK, '/unicycle_sim'}, pubs(), cmds(), True)

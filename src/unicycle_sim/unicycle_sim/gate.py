@@ -37,13 +37,17 @@ RECORDER = stack_node_name(RECORDER_NODE)
 READY_TOPIC = f'{RECORDER}/ready'
 
 
-def wait_list(extra: Iterable[str], robot_ids: Iterable[int], *, stack: bool) -> list[str]:
+def wait_list(
+    extra: Iterable[str], robot_ids: Iterable[int], *, stack: bool, stack_ns: str = '/'
+) -> list[str]:
     """The nodes to wait for: ``extra`` (empty names dropped), then, with ``stack``, every
-    robot's controller and the virtual centre; each name once, in that order."""
+    robot's controller and the virtual centre of the stack namespace ``stack_ns`` (the
+    simulator's own: a stack pushed into ``/fleet_a`` waits for ``/fleet_a/robot1/controller``);
+    each name once, in that order."""
     names = [n for n in extra if n]
     if stack:
-        names += [controller_node_name(i) for i in robot_ids]
-        names.append(stack_node_name(VIRTUAL_CENTER_NODE))
+        names += [controller_node_name(i, stack_ns) for i in robot_ids]
+        names.append(stack_node_name(VIRTUAL_CENTER_NODE, stack_ns))
     return list(dict.fromkeys(names))
 
 

@@ -216,7 +216,10 @@ class UnicycleSimNode(StackNode):
         )  # fmt: skip
         self.sim = Simulation(sc, tm, p.contact_distance, p.run_id)
         self.ids = sc.robot_ids
-        waits = gate.wait_list(p.wait_for_nodes, self.ids, stack=p.wait_for_stack)
+        self.stack_ns = self.get_namespace()
+        waits = gate.wait_list(
+            p.wait_for_nodes, self.ids, stack=p.wait_for_stack, stack_ns=self.stack_ns
+        )
         self.gate = gate.StartupGate(waits, int(p.startup_timeout * 1e9))
         self.recorder_ready = not self.gate.needs_recorder
         if self.gate.needs_recorder:
@@ -339,7 +342,9 @@ class UnicycleSimNode(StackNode):
     def gate_callback(self) -> None:
         commands = [
             gate.CommandLink(
-                sub.topic_name, ifc.controller_node_name(i), sub.get_publisher_count()
+                sub.topic_name,
+                ifc.controller_node_name(i, self.stack_ns),
+                sub.get_publisher_count(),
             )
             for i, sub in self.cmd_subs.items()
         ]
