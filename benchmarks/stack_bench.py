@@ -153,7 +153,14 @@ class ErrorProbe:
         self.largest: dict[int, float] = {}
         self.counts: dict[int, int] = dict.fromkeys(robot_ids, 0)
         self.subscribed = False
-        self.read = wire.TRACKING_ERROR.reader(('robot_id', 'step', 'ex', 'ey'))
+        wanted = ('robot_id', 'step', 'ex', 'ey')
+        self.read = wire.TRACKING_ERROR.reader(wanted)
+        # A baseline tree's TrackingError may predate the run_id field (60 bytes, not 68).
+        before_run_id = [f for f in wire.TRACKING_ERROR.fields if f[0] != 'run_id']
+        self.read_older = wire.CdrLayout('TrackingError before run_id', before_run_id).reader(
+            wanted
+        )
+        self.wire_error = wire.WireError
         self.clock_read = wire.CLOCK.reader(('clock.sec', 'clock.nanosec'))
         self.types = (
             TrackingError,
@@ -181,7 +188,10 @@ class ErrorProbe:
                 )
 
     def error_callback(self, data: bytes) -> None:
-        robot, step, ex, ey = self.read(data)
+        try:
+            robot, step, ex, ey = self.read(data)
+        except self.wire_error:
+            robot, step, ex, ey = self.read_older(data)
         if step >= self.since_step:
             self.counts[robot] = self.counts.get(robot, 0) + 1
             self.largest[robot] = max(self.largest.get(robot, 0.0), math.hypot(ex, ey))
