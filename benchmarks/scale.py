@@ -524,8 +524,9 @@ def main() -> int:
         'status': args.status,
     }
     kept = [{k: v for k, v in r.items() if k != 'logs'} for r in rows]  # no machine paths
+    saved = None if reference is None else {k: v for k, v in reference.items() if k != 'logs'}
     args.out.write_text(
-        json.dumps({'command': command, **notes, 'rows': kept, 'reference': reference}, indent=1)
+        json.dumps({'command': command, **notes, 'rows': kept, 'reference': saved}, indent=1)
     )
     if rows:
         plot(rows, args.plot)
