@@ -176,7 +176,7 @@ OUT_OF_RANGE = [
     (('1', '1e308', '0'), r'dx=1e+308 is out of range: |dx| <= 1000 m'),
     (('1', '0', 'nan'), 'dy=nan is not a finite number'),
     (('1', '0', '0', '1e400'), 'dtheta=inf is not a finite number'),
-    (('1', '0', '0', '-100.5'), 'dtheta=-100.5 is out of range: |dtheta| <= 100 rad'),
+    (('1', '0', '0', '-3.5'), 'dtheta=-3.5 is out of range: |dtheta| <= 3 rad'),
     (('1', '0.5', '0', '--timeout', '-1'), "argument --timeout: '-1' is not a positive finite"),
     (('1', '0.5', '0', '--timeout', '0'), "argument --timeout: '0' is not a positive finite"),
     (('1', '0.5', '0', '--timeout', 'nan'), "argument --timeout: 'nan' is not a positive finite"),

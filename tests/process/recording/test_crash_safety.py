@@ -66,7 +66,8 @@ def test_a_sigkilled_recorder_leaves_a_bag_that_opens_after_repair_minus_the_las
 
     horizon = killed_at - int(LOSS_BOUND * 1e9)
     for topic in stack_topic_table(ROBOTS):
-        if topic in ('/perturbations', *(f'/robot{i}/cmd_vel' for i in ROBOTS)):
+        unused = ('/perturbations', '/formation_changes')  # the synthetic stack has none
+        if topic in (*unused, *(f'/robot{i}/cmd_vel' for i in ROBOTS)):
             continue
         times = [t for t, _ in decoded[topic]]
         assert times == sorted(times), topic
