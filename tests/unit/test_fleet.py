@@ -50,8 +50,8 @@ def _integrate(pose: np.ndarray, pieces: list[tuple[float, float, float, float]]
         (3, 0, 2, -1, (3, 0.0, 2.0, -1.0)),
         (np.int64(2), np.float64(0.25), np.float32(0.5), np.int32(3), (2, 0.25, 0.5, 3.0)),
         (np.uint8(1), np.float16(-1.5), 1e3, -1e-300, (1, -1.5, 1e3, -1e-300)),
-        (2, -0.0, 0.0, math.pi, (2, -0.0, 0.0, math.pi)),
-        (3, -1e3, 1e3, -100.0, (3, -1e3, 1e3, -100.0)),
+        (2, -0.0, 0.0, 2.5, (2, -0.0, 0.0, 2.5)),
+        (3, -1e3, 1e3, -3.0, (3, -1e3, 1e3, -3.0)),
     ],
 )
 def test_a_valid_perturbation_is_returned_as_plain_python_numbers(
@@ -115,8 +115,8 @@ def test_a_displacement_that_is_not_finite_is_rejected_by_name_and_value(
         ('dx', math.nextafter(1e3, math.inf), '1000 m'),
         ('dy', -1e300, '1000 m'),
         ('dx', 1.7976931348623157e308, '1000 m'),
-        ('dtheta', math.nextafter(100.0, math.inf), '100 rad'),
-        ('dtheta', -1e4, '100 rad'),
+        ('dtheta', math.nextafter(3.0, math.inf), '3 rad'),
+        ('dtheta', -1e4, '3 rad'),
     ],
 )
 def test_a_displacement_beyond_the_range_is_rejected_by_name_and_bound(
