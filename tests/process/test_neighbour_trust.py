@@ -42,6 +42,13 @@ def dropped_counts(log: str) -> dict[str, int]:
     return {m[0]: int(m[1]) for m in re.findall(r'robot 1 ([\w-]+) (\d+)', line[1])}
 
 
+def stray_total(log: str) -> int:
+    """The stray messages a controller's end-of-run line reports."""
+    line = re.search(r'dropped \d+ rejected and (\d+) stray messages', log)
+    assert line, log[-3000:]
+    return int(line[1])
+
+
 def assert_equals_reference(recorder) -> None:
     scenario = load_scenario(CONFIG / f'{SCENARIO}.yaml')
     reference = simulate_sampled(scenario, t_end=DURATION)
@@ -76,7 +83,12 @@ def test_a_forger_on_a_neighbour_topic_changes_nothing_and_is_counted_and_named(
     counts = dropped_counts(log)
     assert counts.get('robot_id', 0) > 0 and counts.get('non-finite', 0) > 0, counts
     assert counts.get('step', 0) > 0, counts
-    assert last.rejected_messages > 0 and last.stray_messages == 0
+    # The status is decimated and the forgeries race the (fast) run: the counts it carries
+    # never decrease, never exceed the final ones and include no strays (the diagnostics
+    # warning above shows a non-zero count was reported while the run went on).
+    rejected = [s.rejected_messages for s in recorder.messages('/robot2/status')]
+    assert rejected == sorted(rejected) and rejected[-1] <= sum(counts.values())
+    assert last.stray_messages == 0
     assert re.search(r'intruder on /robot1/tracking_error: node /forger .*gid [0-9a-f]+', log), (
         log[-3000:]
     )
@@ -102,8 +114,11 @@ def test_errors_and_references_of_another_run_are_ignored_and_counted_as_strays(
     stack.stop_all()
     assert {m.run_id for m in commands} == {7} and {m.run_id for m in errors} == {7}
     assert {s.run_id for s in statuses.values()} == {7}
-    assert all(s.stray_messages > 0 for s in statuses.values()), statuses  # references
-    assert statuses[2].stray_messages > statuses[1].stray_messages  # and robot 1's errors
+    # The statuses are decimated and race the forgeries: the end-of-run lines have the totals.
+    strays = {i: stray_total(stack.log(f'controller{i}')) for i in (1, 2, 3)}
+    assert all(n > 0 for n in strays.values()), strays  # forged references
+    assert strays[2] > strays[1], strays  # and robot 1's forged errors
+    assert all(s.stray_messages <= strays[i] for i, s in statuses.items())
     counts = dropped_counts(stack.log('controller2'))
     assert counts.get('run_id', 0) > 0, counts
     assert 'ignored a reference of run 99' in stack.log('controller1')

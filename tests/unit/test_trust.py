@@ -191,3 +191,11 @@ def test_a_controller_window_with_dropped_messages_or_a_safety_fallback_is_a_war
     values = {kv.key: kv.value for kv in status.values}
     for key in ('rejected_messages', 'stray_messages', 'filtered_steps', 'fallback_steps'):
         assert values[key] == str(fields.get(key, 0))
+
+
+def test_a_publisher_whose_node_the_graph_does_not_know_yet_is_judged_later():
+    unknown = Endpoint('_NODE_NAMESPACE_UNKNOWN_', '_NODE_NAME_UNKNOWN_', '01ab')
+    forger = Endpoint('/', 'forger', '02cd')
+    own = Endpoint('/robot1', 'controller', '03ef')
+    assert intruders([unknown, own], '/robot1/controller') == ()
+    assert intruders([unknown, forger, own], '/robot1/controller') == (forger,)

@@ -52,6 +52,7 @@ __all__ = [
     'ROBOT_ID',
     'RUN_ID',
     'STEP',
+    'UNKNOWN_NODE',
     'Endpoint',
     'LogThrottle',
     'NeighbourTrust',
@@ -178,7 +179,19 @@ class Endpoint(NamedTuple):
         return self.namespace.rstrip('/') + '/' + self.name
 
 
+#: What the ROS graph shows for an endpoint whose node it has not discovered yet (rmw's
+#: placeholders): such a publisher is judged once its node is known, not before.
+UNKNOWN_NODE = ('_NODE_NAMESPACE_UNKNOWN_', '_NODE_NAME_UNKNOWN_')
+
+
 def intruders(publishers: Iterable[Endpoint], expected_node: str) -> tuple[Endpoint, ...]:
     """The publishers whose node is not ``expected_node`` (fully qualified, e.g.
-    ``/robot3/controller``), in the order given."""
-    return tuple(p for p in publishers if p.node != expected_node)
+    ``/robot3/controller``), in the order given; publishers whose node the graph does not know
+    yet (:data:`UNKNOWN_NODE`) are left for a later look."""
+    return tuple(
+        p
+        for p in publishers
+        if p.node != expected_node
+        and p.namespace not in UNKNOWN_NODE
+        and p.name not in UNKNOWN_NODE
+    )
