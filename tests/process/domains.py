@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import itertools
 import os
 import tempfile
 import time
@@ -29,6 +30,8 @@ __all__ = ['DOMAIN_IDS', 'DomainLease', 'lease_domain', 'lock_directory']
 
 #: The ids tests may use [-].
 DOMAIN_IDS: tuple[int, ...] = tuple(range(50, 100))
+#: Allocations made by this process so far (their start rotates through the range).
+_ALLOCATIONS = itertools.count()
 #: How often a full range is tried again while every id is taken [s].
 RETRY_PERIOD = 0.1
 
@@ -109,7 +112,14 @@ def lease_domain(
     if not ids:
         raise ValueError('no domain ids to choose from')
     directory = lock_directory() if directory is None else directory
-    first = os.getpid() % len(ids) if start is None else start % len(ids)
+    if start is None:
+        # A new id for every allocation of this process, round the range: a domain used by a
+        # test is not reused by the next ones (participants that outlive a test in the pytest
+        # process, e.g. until garbage collection, would pile up on one domain and push new
+        # ones past the LOCALHOST discovery range: a whole CI run's later stacks never saw
+        # their probe).
+        start = os.getpid() + next(_ALLOCATIONS) * 7
+    first = start % len(ids)
     order = ids[first:] + ids[:first]
     end = time.monotonic() + timeout
     while True:
