@@ -200,6 +200,22 @@ class Probe:
         self.node.destroy_client(client)
         return future.result()
 
+    def warm_up(
+        self, srv_type: Any, name: str, request: Any, timeout: float = 60.0, each: float = 5.0
+    ) -> Any:
+        """Call a service with a request that changes nothing (e.g. one it refuses) until a
+        reply comes, resending after ``each`` seconds: the reply to a call made right after
+        discovery can be lost (the server's response writer has not matched this client's
+        reader yet). After it, calls that must not be sent twice can go out."""
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                left = max(0.1, min(each, end - time.monotonic()))
+                return self.call(srv_type, name, request, timeout=left)
+            except AssertionError:
+                if time.monotonic() > end:
+                    raise
+
     def close(self) -> None:
         import rclpy
 

@@ -477,6 +477,10 @@ def test_a_signal_stops_a_runner_process_cleanly(
 @pytest.mark.parametrize('kind', KINDS)
 def test_a_node_finishing_itself_sets_the_exit_code(stack: Stack, probe: Probe, kind: str) -> None:
     start_server(stack, kind, '-p', 'exit_code:=3')
+    # A first call proves the service's reply path matched: the reply to a call made right
+    # after discovery can be lost (the server's response writer has not matched the client's
+    # reader yet), and this reply is the last thing the server sends.
+    assert count(probe) == 0
     reply = probe.call(Trigger, '/executor_peer/finish', Trigger.Request(), timeout=LIMIT)
     assert reply.success
     assert stack.wait('server', timeout=LIMIT) == 3, stack.logs()

@@ -83,12 +83,16 @@ def test_a_raw_subscription_receives_the_serialized_bytes(stack, probe):
     publisher.publish(sent)
     probe.wait_for(lambda: raw, 20, 'the raw message')
     assert isinstance(raw[0], bytes)
-    assert raw[0] == serialize_message(sent)
+    # Equal as messages and in size; not byte for byte: TrackingError has alignment padding
+    # (after run_id) that rmw_fastrtps leaves uninitialised, so two serializations of one
+    # message may differ there.
+    assert len(raw[0]) == len(serialize_message(sent))
     assert deserialize_message(raw[0], TrackingError) == sent
 
 
 def test_the_perturb_service_is_callable_across_processes(stack, probe):
     stack.python('peer', PEERS / 'interface_peer.py', 'std_msgs/msg/Empty', '/in', '/out')
+    probe.warm_up(Perturb, '/perturb', Perturb.Request(robot_id=9, dx=1.0))  # refused: no change
     reply = probe.call(
         Perturb, '/perturb', Perturb.Request(robot_id=2, dx=1.0, dy=-0.5, dtheta=0.25)
     )
