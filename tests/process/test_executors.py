@@ -458,7 +458,8 @@ def start_server(stack: Stack, kind: str, *ros_args: str) -> None:
 
 
 def count(probe: Probe) -> int:
-    reply = probe.call(Trigger, '/executor_peer/count', Trigger.Request(), timeout=LIMIT)
+    # Counting changes nothing: resent until answered (a first reply can be lost, see warm_up).
+    reply = probe.warm_up(Trigger, '/executor_peer/count', Trigger.Request(), timeout=LIMIT)
     return int(reply.message)
 
 
