@@ -17,26 +17,15 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
-
-from rclpy.task import Future
-from rclpy.utilities import remove_ros_args
 
 from formation_ctrl.core.errors import ScenarioError, shorten
 from formation_msgs.srv import ChangeFormation
 
 from . import interfaces as ifc
-from .runner import (
-    EXIT_BAD_INPUT,
-    EXIT_FAILED,
-    EXIT_OK,
-    EXIT_PARTICIPANT_MISSING,
-    StackNode,
-    run,
-)
+from .service_client import OneShotClient, client_main
 from .virtual_center_node import change_request
 
 PROG = 'change_formation.sh'
@@ -92,55 +81,21 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     return args
 
 
-class ChangeClient(StackNode):
+class ChangeClient(OneShotClient):
     """Sends one ChangeFormation request, prints the reply and finishes with the exit code."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        super().__init__('change_formation_client')
-        self.request = ChangeFormation.Request(change=args.text)
-        self.timeout = float(args.timeout)
-        self.client = self.create_client(ChangeFormation, ifc.CHANGE_FORMATION.name)
-        self.reply: Future | None = None
-        self.deadline = time.monotonic() + self.timeout
-        self.timer = self.create_timer(POLL, self.poll_callback)
+        request = ChangeFormation.Request(change=args.text)
+        super().__init__('change_formation_client', PROG, ChangeFormation,
+                         ifc.CHANGE_FORMATION.name, request, args.timeout)  # fmt: skip
 
-    def poll_callback(self) -> None:
-        if self.reply is None and self.client.service_is_ready():
-            self.reply = self.client.call_async(self.request)
-            self.reply.add_done_callback(self.reply_callback)
-            self.deadline = time.monotonic() + self.timeout
-        elif time.monotonic() > self.deadline:
-            waited = 'reply' if self.reply is not None else f'{self.client.service_name} service'
-            self._give_up(f'no {waited} within {self.timeout:g} s')
-
-    def reply_callback(self, future: Future) -> None:
-        reply = future.result()
-        if reply is None:
-            self._give_up('the request failed without a reply')
-            return
-        print(f'success={reply.success} message={reply.message!r}', flush=True)
-        if reply.success:
-            print(f'step={reply.step} time={reply.time:.6f} entry={reply.entry}', flush=True)
-        self.finish(EXIT_OK if reply.success else EXIT_FAILED)
-
-    def stop_requested(self, signum: int) -> None:
-        self.finish(EXIT_PARTICIPANT_MISSING)
-
-    def _give_up(self, reason: str) -> None:
-        print(f'{PROG}: {reason}', file=sys.stderr, flush=True)
-        self.finish(EXIT_PARTICIPANT_MISSING)
+    def report(self, reply: ChangeFormation.Response) -> None:
+        print(f'step={reply.step} time={reply.time:.6f} entry={reply.entry}', flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> NoReturn:
     """``argv``: the arguments after the program name (default: the command line's)."""
-    full = list(sys.argv) if argv is None else [PROG, *argv]
-    try:
-        ours = remove_ros_args(full)[1:]
-    except RuntimeError as err:  # rclpy's UnknownROSArgsError
-        print(f'{PROG}: bad ROS arguments: {err}', file=sys.stderr)
-        sys.exit(EXIT_BAD_INPUT)
-    args = _parse(ours)
-    sys.exit(run([lambda: ChangeClient(args)], prog=PROG, args=full))
+    client_main(PROG, argv, _parse, ChangeClient)
 
 
 if __name__ == '__main__':
