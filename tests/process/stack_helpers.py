@@ -10,11 +10,13 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 
-from formation_ctrl.core.scenario import Scenario
+from formation_ctrl.core.scenario import Scenario, load_scenario
 from formation_ctrl.launch.spec import StackSpec, processes
 from formation_msgs.msg import ControllerStatus, PerturbationEvent, StepCommand, TrackingError
 
-from .conftest import Probe, Stack
+from .conftest import CONFIG, Probe, Stack
+
+PAPER = CONFIG / 'paper_tracking_connected.yaml'
 
 
 def start_stack(
@@ -132,3 +134,14 @@ def run_to_end(
             f'{odom_count} odometry and tracking-error messages per robot',
         )
     return sim.returncode
+
+
+def run_paper(stack: Stack, probe: Probe, duration: float, **options: Any) -> StackRecorder:
+    """A lockstep run of config/paper_tracking_connected.yaml for ``duration`` [s] (``options``
+    as for :func:`start_stack`), recorded by the probe until its last step."""
+    scenario = load_scenario(PAPER)
+    recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
+    start_stack(stack, PAPER, scenario, lockstep=True, duration=duration, **options)
+    steps = round(duration * scenario.control_rate) + 1
+    assert run_to_end(stack, probe, 300, recorder, steps) == 0, stack.logs()
+    return recorder

@@ -120,7 +120,7 @@ def test_the_perturb_client_prints_the_reply_and_exits_0_if_applied_and_1_if_rej
     stack, probe
 ):
     stack.python('peer', PEERS / 'interface_peer.py', 'std_msgs/msg/Empty', '/in', '/out')
-    probe.call(Perturb, '/perturb', Perturb.Request(robot_id=1))  # the peer is up
+    probe.warm_up(Perturb, '/perturb', Perturb.Request(robot_id=9))  # up (refused: no change)
     ok = perturb_sh(stack, '2', '1.0', '-0.5', '0.25')
     assert ok.returncode == 0, ok.stdout + ok.stderr
     assert "success=True message='robot 2 displaced'" in ok.stdout
@@ -141,7 +141,7 @@ def test_the_perturb_client_finds_the_service_in_a_pushed_stack_namespace(stack,
         '-r',
         '__ns:=/fleet',
     )
-    probe.call(Perturb, '/fleet/perturb', Perturb.Request(robot_id=1))
+    probe.warm_up(Perturb, '/fleet/perturb', Perturb.Request(robot_id=9))  # refused
     ok = perturb_sh(stack, '3', '0.5', '0', '--ros-args', '-r', '__ns:=/fleet')
     assert ok.returncode == 0, ok.stdout + ok.stderr
     assert 'pose x=0.500000' in ok.stdout
@@ -189,7 +189,7 @@ OUT_OF_RANGE = [
 
 def test_the_perturb_client_refuses_out_of_range_arguments_before_sending_anything(stack, probe):
     stack.python('peer', PEERS / 'interface_peer.py', 'std_msgs/msg/Empty', '/in', '/out')
-    probe.call(Perturb, '/perturb', Perturb.Request(robot_id=2))  # the service is up
+    probe.warm_up(Perturb, '/perturb', Perturb.Request(robot_id=9))  # up (refused: no change)
     problems = []
     for args, fragment in OUT_OF_RANGE:
         bad = perturb_sh(stack, *args)
