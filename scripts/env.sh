@@ -3,6 +3,8 @@
 #   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST  keeps all DDS traffic on this machine
 #   ROS_DOMAIN_ID=42                          choose your own per concurrently running stack
 #   RMW_IMPLEMENTATION=rmw_fastrtps_cpp       the only RMW the PyPI wheels ship
+#   FASTRTPS_DEFAULT_PROFILES_FILE=config/dds/fastdds.xml  Fast DDS defaults (a 100 ms
+#                                             heartbeat: prompt repairs and acknowledgements)
 # shellcheck shell=bash
 FORMATION_ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 export FORMATION_ROOT
@@ -24,4 +26,5 @@ unset _formation_nounset
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-42}
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$FORMATION_ROOT/config/dds/fastdds.xml}
 export PYTHONUNBUFFERED=1

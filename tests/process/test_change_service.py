@@ -41,9 +41,9 @@ def finished(proc: subprocess.Popen[str]) -> subprocess.CompletedProcess[str]:
 
 
 def run_with_request(stack, probe, change: str):
-    """A lockstep run (real-time pace) with ``change`` sent by the script once the run has
-    started (the script's own start-up, a second or more, puts the request well into the run):
-    the recorder, the script's result, the references and formation changes published."""
+    """A lockstep run (real-time pace) with ``change`` sent by the script once the run is past
+    step 100: the recorder, the script's result, the references and formation changes
+    published."""
     scenario = load_scenario(SCENARIO)
     recorder = StackRecorder(probe, scenario.robot_ids, lockstep=True)
     references = probe.collect(
@@ -52,7 +52,7 @@ def run_with_request(stack, probe, change: str):
     changes = probe.collect(FormationChange, '/formation_changes', transient_local=True)
     start_stack(stack, SCENARIO, scenario, lockstep=True, duration=DURATION, rate=1.0,
                 run_id=RUN_ID)  # fmt: skip
-    probe.wait_for(lambda: recorder.raw['/robot1/odom'], 60, 'the run to start')
+    probe.wait_for(lambda: len(recorder.raw['/robot1/odom']) > 101, 60, 'step 100 of the run')
     script = change_formation(stack, change)
     steps = round(DURATION * 1e9 / scenario.period_ns) + 1
     code = run_to_end(stack, probe, 120, recorder, steps)

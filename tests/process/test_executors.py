@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from functools import partial
 from typing import Any
 
 import pytest
@@ -40,6 +41,7 @@ from formation_ctrl.ros.executors import LeanExecutor
 from formation_ctrl.ros.runner import EXECUTORS, make_executor
 
 from .conftest import PEERS, ROOT, Probe, Stack
+from .peers.executor_peer import BURST
 
 KINDS = list(EXECUTORS)
 #: Longest wait for anything that should happen [s] (a busy machine is slow, never this slow).
@@ -501,6 +503,32 @@ def test_parameter_services_answer_while_a_subscription_is_flooded(
     assert [v.integer_value for v in reply.values] == [4]
     probe.wait_for(lambda: count(probe) > before, LIMIT, 'the flood to go on')
     assert stack.procs['flooder'].poll() is None, stack.logs()
+
+
+def test_a_finished_process_waits_until_a_stalled_subscriber_has_every_message(
+    stack: Stack, probe: Probe
+) -> None:
+    """The burster publishes more than the stopped subscriber's buffers hold and finishes at
+    once; the subscriber resumes after that: it still gets all of them (the runner waits for
+    the acknowledgements before the publisher goes away). The subscriber is stopped once the
+    graph is complete (a participant stopped during discovery stalls everyone's discovery),
+    within the burster's GO_DELAY of its go (later, part of the burst arrives first: the test
+    then shows less, never fails wrongly)."""
+    start_server(stack, 'lean')
+    stack.python('burster', PEERS / 'executor_peer.py', 'burst')
+    probe.wait_for(lambda: 'burster: matched' in stack.log('burster'), LIMIT, 'the match')
+    assert count(probe) == 0  # the server is up
+    probe.warm_up(Trigger, '/burster/go', Trigger.Request(), timeout=LIMIT)
+    stack.signal('server', signal.SIGSTOP)
+    try:
+        probe.wait_for(lambda: 'burster: sent' in stack.log('burster'), LIMIT, 'the burst')
+    finally:
+        stack.signal('server', signal.SIGCONT)
+    assert stack.wait('burster', timeout=LIMIT) == 0, stack.logs()
+    assert 'XMLPARSER' not in stack.logs()  # Fast DDS took config/dds/fastdds.xml
+    bursts = partial(probe.warm_up, Trigger, '/executor_peer/bursts', Trigger.Request())
+    probe.wait_for(lambda: int(bursts().message) >= BURST, LIMIT, f'{BURST} messages')
+    assert int(bursts().message) == BURST
 
 
 def test_an_unknown_executor_is_bad_input(stack: Stack) -> None:

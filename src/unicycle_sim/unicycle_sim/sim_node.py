@@ -39,7 +39,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -553,9 +552,6 @@ class UnicycleSimNode(StackNode):
                 f'the run ended before {self.sim.perturbations.waiting} requested '
                 'displacement(s) took effect'
             )
-        # Let every subscriber acknowledge the last states before the publishers go away.
-        for pub in (self.event_pub, *self.odom_pubs.values()):
-            pub.wait_for_all_acked(Duration(seconds=2.0))
         if self.params.summary:
             try:
                 write_summary(self.params.summary, summary)

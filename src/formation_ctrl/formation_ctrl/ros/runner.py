@@ -13,7 +13,9 @@ through :func:`run` (or :func:`main_for`), so there is exactly one way to
   call :meth:`StackNode.stop_requested` of every node (default: finish now; the recorder
   drains first); a second signal finishes every node at once. Then :meth:`StackNode.on_finish`
   runs while the context is still alive (a node may still publish or print its report), the
-  process waits :data:`LINGER` seconds (replies in flight; no callback runs), it is shut down
+  process waits until every subscriber acknowledged what its publishers sent (at most
+  :data:`ACK_TIMEOUT` seconds in all: a slow recorder or probe still gets the last steps) and
+  :data:`LINGER` seconds more (replies in flight; no callback runs), it is shut down
   before the nodes are destroyed (a signal-interrupted wait could otherwise hold their
   handles), and the process exits with the first non-zero code of its nodes, else 0.
 
@@ -32,6 +34,7 @@ from typing import NoReturn, TypeVar
 
 import rclpy
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -72,6 +75,9 @@ SIGNAL_POLL = 0.1
 #: (destroying its writer drops it; a service that ended the run lost its reply about one call
 #: in three).
 LINGER = 0.25
+#: Longest wait, after on_finish, for the subscribers to acknowledge every sample of a
+#: process's reliable publishers [s] (in all, not per publisher).
+ACK_TIMEOUT = 5.0
 
 N = TypeVar('N', bound='StackNode')
 
@@ -219,6 +225,7 @@ def run(
             ex.spin_until_future_complete(finished, timeout_sec=SIGNAL_POLL)
         for node in nodes:
             node.on_finish()
+        wait_for_acknowledgements(nodes, ACK_TIMEOUT)
         # Not spinning: no callback may run after on_finish (the recorder has closed its
         # bag); Fast DDS's own threads deliver what is in flight meanwhile.
         time.sleep(LINGER)
@@ -232,6 +239,19 @@ def run(
             node.destroy_node()
         rclpy.try_shutdown()
     return next((n.exit_code for n in nodes if n.exit_code), EXIT_OK)
+
+
+def wait_for_acknowledgements(nodes: Sequence[Node], timeout: float) -> bool:
+    """Wait until every matched reliable subscriber acknowledged every sample the nodes'
+    publishers sent, at most ``timeout`` [s] in all; True if all did (a reader that went away
+    or stopped reading costs the rest of the timeout, never more)."""
+    end = time.monotonic() + timeout
+    for node in nodes:
+        for pub in node.publishers:
+            left = max(0.0, end - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                return False
+    return True
 
 
 def main_for(factory: Callable[[], StackNode], prog: str) -> Callable[..., NoReturn]:
