@@ -43,29 +43,15 @@ def _domain_id() -> int:
     return lease.domain_id
 
 
-#: Set in the pytest process of :func:`assert_passes_alone`, the only one that collects
-#: tests/process/isolated/ (tests whose participants would change every later test's discovery).
-ISOLATED_ENV = 'FORMATION_CTRL_ISOLATED_TESTS'
-collect_ignore = [] if os.environ.get(ISOLATED_ENV) else ['isolated']
-
-
-def assert_passes_alone(path: Path, timeout: float = 500.0) -> None:
-    """Run the tests of ``path`` in a pytest process of their own; fail with its output unless
-    it ran tests and every one passed."""
-    try:
-        done = subprocess.run(
-            [sys.executable, '-m', 'pytest', '-p', 'no:cacheprovider', '-q', '-rA', str(path)],
-            env={**os.environ, ISOLATED_ENV: '1'},
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-        )
-    except subprocess.TimeoutExpired as err:
-        raise AssertionError(f'{path.name} did not finish within {timeout:g} s') from err
-    output = done.stdout[-6000:] + done.stderr[-2000:]
-    assert done.returncode == 0, f'{path.name}: pytest exited {done.returncode}\n{output}'
-    assert ' passed' in done.stdout and ' skipped' not in done.stdout, output
+def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+    """Poll ``predicate()`` (every 50 ms) until it is truthy and return its value; fail naming
+    ``what`` after ``timeout`` [s] (for tests without a probe to spin)."""
+    end = time.monotonic() + timeout
+    while not (value := predicate()):
+        if time.monotonic() > end:
+            raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+        time.sleep(0.05)
+    return value
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

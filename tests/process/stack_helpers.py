@@ -96,6 +96,17 @@ class StackRecorder:
             'perturbations': PerturbationEvent,
         }
 
+    def same_as(self, topic: str, payloads: list[bytes]) -> bool:
+        """Whether this recorder's first ``len(payloads)`` messages on ``topic`` are, field by
+        field and in size, those of ``payloads`` (raw messages of the same topic). Not byte
+        for byte: Fast CDR leaves the alignment padding (e.g. after a header's frame_id)
+        uninitialised, so two publications of one message may differ there."""
+        mine = self.raw[topic][: len(payloads)]
+        msg_type = self.types[topic.rsplit('/', 1)[1]]
+        return [len(b) for b in mine] == [len(b) for b in payloads] and [
+            deserialize_message(b, msg_type) for b in mine
+        ] == [deserialize_message(b, msg_type) for b in payloads]
+
     def messages(self, topic: str) -> list:
         msg_type = self.types[topic.rsplit('/', 1)[1]]
         return [deserialize_message(b, msg_type) for b in self.raw[topic]]

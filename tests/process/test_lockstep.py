@@ -67,7 +67,7 @@ def test_a_lockstep_run_equals_the_sampled_reference_at_every_step(stack, probe,
         assert np.max(np.abs(errors - reference.errors[:, :, col])) < POSE_TOLERANCE
 
 
-def test_two_lockstep_runs_publish_identical_payloads(stack, probe, tmp_path):
+def test_two_lockstep_runs_publish_identical_messages(stack, probe, tmp_path):
     first = run_lockstep(stack, probe, 'paper_tracking_connected', 3.0)
     stack.stop_all()
     first_payloads = {topic: list(payloads) for topic, payloads in first.raw.items()}
@@ -77,7 +77,7 @@ def test_two_lockstep_runs_publish_identical_payloads(stack, probe, tmp_path):
     for topic, payloads in first_payloads.items():
         if topic.endswith('/odom') or topic.endswith('_cmd'):
             assert len(payloads) > 500, topic
-        assert second.raw[topic][: len(payloads)] == payloads, f'{topic} differs between runs'
+        assert second.same_as(topic, payloads), f'{topic} differs between runs'
 
 
 def test_a_cpu_hog_beside_the_run_changes_nothing(stack, probe):

@@ -2,8 +2,9 @@
 
 A participant created with ROS_DISCOVERY_SERVER set changes discovery for every later
 participant of its process (Fast DDS keeps the setting: in CI, every test after test_scale's
-super-client probe timed out waiting for discovery). Tests that need it live in
-tests/process/isolated/, which only a pytest process of their own collects.
+super-client probe timed out waiting for discovery). Discovery-server clients are processes of
+their own (tests/process/peers/graph_peer.py, crowd_peer.py), given the setting in their
+environment only.
 """
 
 from __future__ import annotations
@@ -12,20 +13,17 @@ import re
 from pathlib import Path
 
 TESTS = Path(__file__).resolve().parents[1]
-ISOLATED = TESTS / 'process' / 'isolated'
 #: Setting a discovery-server variable in this process's environment.
 SETS_SERVER = re.compile(
     r"(setenv|environ\[|environ\.update|putenv)\W*\(?\W*'?(ROS_DISCOVERY_SERVER|ROS_SUPER_CLIENT)"
 )
 
 
-def test_only_isolated_tests_set_a_discovery_server_in_the_pytest_process() -> None:
+def test_no_test_sets_a_discovery_server_in_the_pytest_process() -> None:
     offenders = [
         str(path.relative_to(TESTS))
         for path in TESTS.rglob('*.py')
-        if ISOLATED not in path.parents
-        and path != Path(__file__).resolve()
-        and SETS_SERVER.search(path.read_text())
+        if path != Path(__file__).resolve() and SETS_SERVER.search(path.read_text())
     ]
     assert not offenders, offenders
 
@@ -38,9 +36,3 @@ def test_the_isolation_pattern_recognises_the_ways_of_setting_the_variable() -> 
     ):
         assert SETS_SERVER.search(text), text
     assert not SETS_SERVER.search("env=dict(ROS_DISCOVERY_SERVER='127.0.0.1:1')")
-
-
-def test_the_isolated_tests_are_run_from_the_main_suite() -> None:
-    runners = ''.join(p.read_text() for p in (TESTS / 'process').glob('test_*.py'))
-    for path in ISOLATED.glob('test_*.py'):
-        assert f"'{path.name}'" in runners, path.name
