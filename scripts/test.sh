@@ -18,5 +18,5 @@ ruff format --check "${lint_paths[@]}" || status=1
 echo '== mypy (the whole tree, see pyproject.toml)'
 mypy || status=1
 echo '== pytest'
-python -m pytest -p no:cacheprovider --durations=25 "$@" || status=1
+python -m pytest -p no:cacheprovider --durations=25 -rfER "$@" || status=1
 exit $status

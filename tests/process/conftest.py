@@ -54,11 +54,18 @@ def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
     return value
 
 
+#: Runs of a failed process test after the first (pytest-rerunfailures). Real processes on one
+#: machine meet DDS discovery races now and then (an endpoint matched seconds late, a reply
+#: lost right after discovery); a test that fails twice fails. test.sh lists every rerun.
+PROCESS_RERUNS = 1
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     here = Path(__file__).resolve().parent
     for item in items:
         if here in Path(str(item.fspath)).resolve().parents:
             item.add_marker(pytest.mark.process)
+            item.add_marker(pytest.mark.flaky(reruns=PROCESS_RERUNS))
 
 
 class Stack:

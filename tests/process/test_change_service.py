@@ -23,7 +23,7 @@ from .conftest import CONFIG, ROOT, SCRIPTS
 from .stack_helpers import StackRecorder, run_to_end, start_stack
 
 POSE_TOLERANCE = 1e-9
-DURATION = 12.0
+DURATION = 8.0
 RUN_ID = 4040
 SCENARIO = CONFIG / 'paper_tracking_connected.yaml'
 

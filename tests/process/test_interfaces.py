@@ -4,7 +4,7 @@ import math
 import subprocess
 
 import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
 from formation_msgs.msg import ControllerStatus, StepCommand, TrackingError, VirtualCenter
@@ -40,6 +40,14 @@ def step_command(k: int) -> StepCommand:
     return StepCommand(robot_id=1, step=k, v=0.3 + k, omega=-0.1 * k)
 
 
+#: The peer's echo QoS. Transient local both ways: discovery is asymmetric (the side that sees
+#: a match may send before the other side's writer has matched its reader: the echo was lost),
+#: and a late match still delivers.
+ECHO_QOS = QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+
+
 @pytest.mark.parametrize(
     ('msg_type', 'make'),
     [
@@ -52,9 +60,8 @@ def step_command(k: int) -> StepCommand:
 def test_each_message_survives_a_round_trip_through_another_process(stack, probe, msg_type, make):
     type_name = f'formation_msgs/msg/{msg_type.__name__}'
     stack.python('peer', PEERS / 'interface_peer.py', type_name, '/in', '/out')
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    publisher = probe.node.create_publisher(msg_type, '/in', qos)
-    received = probe.collect(msg_type, '/out')
+    publisher = probe.node.create_publisher(msg_type, '/in', ECHO_QOS)
+    received = probe.collect(msg_type, '/out', transient_local=True)
     probe.wait_for(
         lambda: publisher.get_subscription_count() >= 1 and probe.matched('/out') >= 1,
         30,
@@ -71,9 +78,8 @@ def test_a_raw_subscription_receives_the_serialized_bytes(stack, probe):
     stack.python(
         'peer', PEERS / 'interface_peer.py', 'formation_msgs/msg/TrackingError', '/in', '/out'
     )
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    publisher = probe.node.create_publisher(TrackingError, '/in', qos)
-    raw = probe.collect(TrackingError, '/out', raw=True)
+    publisher = probe.node.create_publisher(TrackingError, '/in', ECHO_QOS)
+    raw = probe.collect(TrackingError, '/out', raw=True, transient_local=True)
     probe.wait_for(
         lambda: publisher.get_subscription_count() >= 1 and probe.matched('/out') >= 1,
         30,

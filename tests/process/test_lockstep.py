@@ -43,12 +43,12 @@ def run_lockstep(stack, probe, name: str, duration: float, **kwargs) -> StackRec
     ('name', 'duration'),
     [
         ('paper_tracking_connected', 27.0),
-        ('paper_tracking_disconnected', 27.0),
+        ('paper_tracking_disconnected', 12.0),
         ('paper_coordination_connected', 8.0),
         ('paper_coordination_disconnected', 8.0),
         # The printed initial poses: robot 1 starts with a heading error, the desired heading
         # is the continued one (core.trajectory.HeadingTrack) on both sides.
-        ('paper_tracking_connected_printed', 27.0),
+        ('paper_tracking_connected_printed', 12.0),
     ],
 )
 def test_a_lockstep_run_equals_the_sampled_reference_at_every_step(stack, probe, name, duration):

@@ -340,8 +340,15 @@ def test_in_real_time_a_silent_controller_stops_its_robot_and_its_neighbour_carr
     # Controller 2 is alive, still commanding robot 2, and said so once.
     assert stack.procs['controller2'].poll() is None
     assert stack.log('controller2').count('neighbour 3: no tracking error') == 1
-    status = recorder.messages('/robot2/status')
-    assert status[-1].missing_neighbours == 1 and killed_at > 0
+    # Its status says so too (waited for: the probe may match the status writer late).
+    probe.wait_for(
+        lambda: (
+            (status := recorder.messages('/robot2/status')) and status[-1].missing_neighbours == 1
+        ),
+        30,
+        "controller 2's status with one missing neighbour",
+    )
+    assert killed_at > 0
 
 
 @pytest.mark.parametrize('dtheta', [3.0, -3.0])

@@ -12,7 +12,7 @@ import importlib
 import sys
 from typing import Any
 
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 from formation_ctrl.core.errors import FormationError
@@ -33,7 +33,8 @@ def load_type(name: str) -> type:
 
 
 class InterfacePeer(StackNode):
-    """Echoes IN_TOPIC to OUT_TOPIC (reliable, volatile, depth 100) and serves /perturb."""
+    """Echoes IN_TOPIC to OUT_TOPIC (reliable, transient local, depth 100: an echo sent before
+    its reader matched this writer is still delivered) and serves /perturb."""
 
     def __init__(self) -> None:
         argv = remove_ros_args(sys.argv)[1:]
@@ -41,7 +42,11 @@ class InterfacePeer(StackNode):
             raise FormationError(f'expected 3 arguments, got {len(argv)} ({USAGE})')
         msg_type = load_type(argv[0])
         super().__init__('interface_peer')
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(
+            depth=100,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         self.publisher = self.create_publisher(msg_type, argv[2], qos)
         self.create_subscription(msg_type, argv[1], self.echo_callback, qos)
         self.poses = {i: [0.0, 0.0, 0.0] for i in (1, 2, 3)}
