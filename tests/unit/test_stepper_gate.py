@@ -5,11 +5,13 @@ from __future__ import annotations
 import pytest
 
 from unicycle_sim.gate import (
+    MATCHED_TOPIC,
     READY_TOPIC,
     RECORDER,
     CommandLink,
     Gate,
     PublisherLink,
+    RecordedLink,
     StartupGate,
     wait_list,
 )
@@ -35,6 +37,10 @@ def cmds(publishers: tuple[int, int] = (1, 1)) -> list[CommandLink]:
 
 def test_recorder_and_ready_topic_names_are_those_of_the_stack_namespace() -> None:
     assert (RECORDER, READY_TOPIC) == ('/recorder', '/recorder/ready')
+    assert MATCHED_TOPIC == '/recorder/matched'
+    from formation_ctrl.recording.recorder_node import MATCHED_TOPIC as RECORDERS
+
+    assert RECORDERS == MATCHED_TOPIC
 
 
 @pytest.mark.parametrize(
@@ -135,6 +141,45 @@ def test_a_recorder_not_waited_for_is_neither_required_ready_nor_subscribed() ->
     gate = StartupGate(STACK, TIMEOUT)
     assert not gate.needs_recorder
     assert gate.decide(S, set(STACK), pubs(recorder=False), cmds(), False).action is Gate.START
+
+
+def recorded(*matched: tuple[int, int]) -> list[RecordedLink]:
+    return [
+        RecordedLink(f'/robot{i}/tracking_error', m, n)
+        for i, (m, n) in enumerate(matched, start=1)
+    ]
+
+
+@pytest.mark.parametrize(
+    ('links', 'unmatched'),
+    [
+        (None, [MATCHED_TOPIC]),
+        (recorded((1, 1), (0, 1)), ['/robot2/tracking_error (recorder: 0 of 1 publishers)']),
+        (recorded((0, 2), (1, 1)), ['/robot1/tracking_error (recorder: 0 of 2 publishers)']),
+        (recorded((1, 1), (2, 1)), []),
+        (recorded((0, 0)), []),
+        ([], []),
+    ],
+)
+def test_a_recorder_waited_for_must_have_matched_every_publisher_of_the_stack_it_records(
+    links: list[RecordedLink] | None, unmatched: list[str]
+) -> None:
+    """A controller's tracking_error writer the recorder never matched was missing from a
+    recorded run's bag altogether (fresh CI, test_real_run): the run now waits for it."""
+    gate = StartupGate(['/recorder', *STACK], TIMEOUT)
+    decision = gate.decide(S, {'/recorder', *STACK}, pubs(), cmds(), True, links)
+    assert list(decision.unmatched) == unmatched
+    assert decision.action is (Gate.WAIT if unmatched else Gate.START)
+
+
+def test_the_recorded_topics_are_not_judged_without_a_recorder_or_while_a_node_is_missing() -> (
+    None
+):
+    without = StartupGate(STACK, TIMEOUT)
+    assert without.decide(S, set(STACK), pubs(), cmds(), False, None).action is Gate.START
+    waiting = StartupGate(['/recorder', *STACK], TIMEOUT)
+    decision = waiting.decide(S, set(STACK), pubs(), cmds(), True, recorded((0, 1)))
+    assert decision.missing == ('/recorder',) and decision.unmatched == ()
 
 
 def test_an_unmatched_publisher_is_named_once_not_also_for_the_recorder() -> None:

@@ -3,8 +3,10 @@
 The node polls the ROS graph and hands the gate what it saw: the nodes present, for each of
 its publishers how many subscriptions it has matched against how many the graph shows (and
 whether the recorder is among them), for each command subscription how many publishers it has
-matched, and whether the recorder said it is ready. The run starts once every node waited for
-is present and everything is matched, so that no subscriber misses the first messages;
+matched, whether the recorder said it is ready, and for each topic the recorder records how
+many publishers it has matched against how many publishers of the waited-for nodes the graph
+shows. The run starts once every node waited for is present and everything is matched, so
+that no subscriber misses the first messages and no recorded topic is missing from the bag;
 after ``timeout_ns`` of waiting the gate gives up with a message naming what is missing.
 """
 
@@ -25,8 +27,10 @@ __all__ = [
     'CommandLink',
     'GateDecision',
     'Gate',
+    'MATCHED_TOPIC',
     'PublisherLink',
     'READY_TOPIC',
+    'RecordedLink',
     'RECORDER',
     'StartupGate',
     'wait_list',
@@ -35,6 +39,9 @@ __all__ = [
 #: The recorder's fully qualified node name and its one-shot "ready" topic.
 RECORDER = stack_node_name(RECORDER_NODE)
 READY_TOPIC = f'{RECORDER}/ready'
+#: The recorder's latched report of the publishers each recorded topic has matched
+#: (std_msgs/String, JSON ``{topic: count}``, republished on every change).
+MATCHED_TOPIC = f'{RECORDER}/matched'
 
 
 def wait_list(
@@ -71,6 +78,16 @@ class CommandLink:
     matched: int
 
 
+@dataclass(frozen=True)
+class RecordedLink:
+    """A topic the recorder records: publishers the recorder has ``matched``, and
+    ``publishers`` of waited-for nodes the simulator's graph shows on it."""
+
+    topic: str
+    matched: int
+    publishers: int
+
+
 class Gate(enum.Enum):
     START = 'start'
     WAIT = 'wait'
@@ -94,7 +111,10 @@ class StartupGate:
     waited for, it must have said it is ready; each publisher must have matched every
     subscriber the graph shows (and, if the recorder is waited for, the recorder must be one
     of them); a command subscription must have matched a publisher if its controller is
-    waited for. Links are only judged once no node is missing.
+    waited for; if the recorder is waited for, it must have reported its matches (``recorded``
+    None: not yet) and have matched, on every topic it records, every publisher of a waited-for
+    node the graph shows (a publisher of the stack it never matched would be missing from the
+    bag). Links are only judged once no node is missing.
     """
 
     def __init__(self, wait_nodes: Sequence[str], timeout_ns: int) -> None:
@@ -115,9 +135,20 @@ class StartupGate:
         publishers: Iterable[PublisherLink],
         commands: Iterable[CommandLink],
         recorder_ready: bool,
+        recorded: Iterable[RecordedLink] | None = (),
     ) -> list[str]:
-        """What is not matched yet: the ready topic, topics, ``topic (recorder)``."""
+        """What is not matched yet: the ready and matched topics, topics, ``topic (recorder)``,
+        ``topic (recorder: m of n publishers)``."""
         out = [] if recorder_ready or not self.needs_recorder else [READY_TOPIC]
+        if self.needs_recorder:
+            if recorded is None:
+                out.append(MATCHED_TOPIC)
+            else:
+                out += [
+                    f'{link.topic} (recorder: {link.matched} of {link.publishers} publishers)'
+                    for link in recorded
+                    if link.matched < link.publishers
+                ]
         for pub in publishers:
             if pub.matched < pub.subscribers:
                 out.append(pub.topic)
@@ -135,10 +166,13 @@ class StartupGate:
         publishers: Iterable[PublisherLink],
         commands: Iterable[CommandLink],
         recorder_ready: bool,
+        recorded: Iterable[RecordedLink] | None = (),
     ) -> GateDecision:
         """The decision after waiting ``waited_ns`` [wall ns] with the graph as given."""
         missing = self.missing(present)
-        unmatched = [] if missing else self.unmatched(publishers, commands, recorder_ready)
+        unmatched = (
+            [] if missing else self.unmatched(publishers, commands, recorder_ready, recorded)
+        )
         if not missing and not unmatched:
             return GateDecision(Gate.START)
         if waited_ns > self.timeout_ns:

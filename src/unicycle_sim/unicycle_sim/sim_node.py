@@ -28,6 +28,7 @@ timer, re-armed for the next due time or deadline, paces the run (no polling tim
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -47,6 +48,7 @@ from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 
+from formation_ctrl.core.errors import shorten
 from formation_ctrl.core.scenario import load_scenario
 from formation_ctrl.ros import interfaces as ifc
 from formation_ctrl.ros import wire
@@ -221,9 +223,14 @@ class UnicycleSimNode(StackNode):
         )
         self.gate = gate.StartupGate(waits, int(p.startup_timeout * 1e9))
         self.recorder_ready = not self.gate.needs_recorder
+        #: The recorder's last report of matched publishers per recorded topic (None: none yet).
+        self.recorder_matched: dict[str, int] | None = None
         if self.gate.needs_recorder:
             self.create_subscription(
                 String, gate.READY_TOPIC, self.recorder_ready_callback, LATCHED_QOS
+            )
+            self.create_subscription(
+                String, gate.MATCHED_TOPIC, self.recorder_matched_callback, LATCHED_QOS
             )
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reason = ''
@@ -323,6 +330,34 @@ class UnicycleSimNode(StackNode):
             self.recorder_ready = True
             self.get_logger().info(f'the recorder is ready ({msg.data})')
 
+    def recorder_matched_callback(self, msg: String) -> None:
+        try:
+            report = json.loads(msg.data)
+            matched = {str(t): int(n) for t, n in report.items()}
+        except (ValueError, TypeError, AttributeError) as err:
+            self.get_logger().warning(
+                f'{gate.MATCHED_TOPIC}: ignoring a report that is not {{topic: count}} '
+                f'({shorten(msg.data)}: {err})'
+            )
+            return
+        self.recorder_matched = matched
+
+    def _recorded_links(self) -> list[gate.RecordedLink] | None:
+        if self.recorder_matched is None:
+            return None
+        waited = set(self.gate.wait_nodes)
+        return [
+            gate.RecordedLink(
+                topic,
+                matched,
+                sum(
+                    f'{info.node_namespace.rstrip("/")}/{info.node_name}' in waited
+                    for info in self.get_publishers_info_by_topic(topic)
+                ),
+            )
+            for topic, matched in self.recorder_matched.items()
+        ]
+
     def _present(self) -> set[str]:
         return {ns.rstrip('/') + '/' + n for n, ns in self.get_node_names_and_namespaces()}
 
@@ -353,6 +388,7 @@ class UnicycleSimNode(StackNode):
             self._publisher_links(),
             commands,
             self.recorder_ready,
+            self._recorded_links() if self.gate.needs_recorder else (),
         )
         if decision.action is gate.Gate.START:
             self.gate_timer.cancel()

@@ -61,6 +61,10 @@ from formation_ctrl.ros.runner import EXIT_OK, StackNode, run
 
 READY_TOPIC = '/recorder/ready'
 COUNTS_TOPIC = '/recorder/counts'
+#: Latched, republished on every change: how many publishers each stack topic's subscription
+#: has matched (JSON ``{topic: count}``); the simulator's start-up gate waits until that is
+#: every publisher of the stack it sees (unicycle_sim.gate.MATCHED_TOPIC).
+MATCHED_TOPIC = '/recorder/matched'
 #: Never recorded with ``all_topics`` (besides the recorder's own topics).
 DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
 _OWN_PREFIX = '/recorder/'
@@ -174,6 +178,8 @@ class Recorder(StackNode):
         self._lost: dict[str, int] = {}
         self._stop_at: float | None = None
         self._ready_sent = False
+        self._stack_topics: tuple[str, ...] = ()
+        self._matched_sent: dict[str, int] | None = None
 
         scenario_path = Path(p.scenario).resolve() if p.scenario else None
         custom_data = {
@@ -207,10 +213,12 @@ class Recorder(StackNode):
         for topic, type_name in requested.items():
             self._subscribe(topic, type_name)
             self._pending.discard(topic)
+        self._stack_topics = tuple(t for t in requested if t in self._topics)
         if scenario_path is not None:
             shutil.copyfile(scenario_path, self.writer.path / 'scenario.yaml')
         self._ready_publisher = self.create_publisher(String, READY_TOPIC, LATCHED_QOS)
         self._counts_publisher = self.create_publisher(String, COUNTS_TOPIC, LATCHED_QOS)
+        self._matched_publisher = self.create_publisher(String, MATCHED_TOPIC, LATCHED_QOS)
         now = time.monotonic()
         self._next_flush = now + p.flush_period
         self._last_message = now
@@ -342,6 +350,15 @@ class Recorder(StackNode):
                 if known is not None:
                     self._subscribe_logged(topic, known.type_name)
             self._pending -= set(self._topics)
+        matched = {
+            self._topics[t].subscription.topic_name: self._topics[
+                t
+            ].subscription.get_publisher_count()
+            for t in self._stack_topics
+        }
+        if matched != self._matched_sent:
+            self._matched_sent = matched
+            self._matched_publisher.publish(String(data=json.dumps(matched)))
         if not self._ready_sent and not self._pending:
             self._ready_sent = True
             self._ready_publisher.publish(String(data=str(self.writer.path)))
