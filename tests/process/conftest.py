@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -43,15 +44,31 @@ def _domain_id() -> int:
     return lease.domain_id
 
 
-def wait_until(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    """Poll ``predicate()`` (every 50 ms) until it is truthy and return its value; fail naming
-    ``what`` after ``timeout`` [s] (for tests without a probe to spin)."""
+#: How long one wait of :func:`wait_until` between two looks at its predicate lasts [s].
+POLL = 0.05
+
+
+def wait_until(
+    predicate: Callable[[], Any],
+    timeout: float,
+    what: str,
+    between: Callable[[], object] | None = None,
+    details: Callable[[], str] = str,
+) -> Any:
+    """Call ``predicate()`` until it is truthy and return its value, running ``between()``
+    (default: sleep :data:`POLL` s; a probe spins, a client reads) after each falsy look; fail
+    naming ``what`` (and ``details()``) after ``timeout`` [s]. ``between`` may raise to give
+    up early."""
     end = time.monotonic() + timeout
     while not (value := predicate()):
         if time.monotonic() > end:
-            raise AssertionError(f'timed out after {timeout} s waiting for {what}')
-        time.sleep(0.05)
+            raise AssertionError(f'timed out after {timeout} s waiting for {what}{details()}')
+        (between or _sleep)()
     return value
+
+
+def _sleep() -> None:
+    time.sleep(POLL)
 
 
 #: Runs of a failed process test after the first (pytest-rerunfailures). Real processes on one
@@ -169,14 +186,9 @@ class Probe:
 
     def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
         """Spin until `predicate()` is truthy and return its value; fail naming `what`."""
-        end = time.monotonic() + timeout
-        while True:
-            value = predicate()
-            if value:
-                return value
-            if time.monotonic() > end:
-                raise AssertionError(f'timed out after {timeout} s waiting for {what}')
-            self.executor.spin_once(timeout_sec=0.05)
+        return wait_until(
+            predicate, timeout, what, partial(self.executor.spin_once, timeout_sec=POLL)
+        )
 
     def collect(
         self,

@@ -17,11 +17,14 @@ import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 from websockets.typing import Subprotocol
+
+from .conftest import POLL, wait_until
 
 SUBPROTOCOLS = ('foxglove.sdk.v1', 'foxglove.websocket.v1')
 _MESSAGE_DATA = 1
@@ -88,12 +91,8 @@ class FoxgloveClient:
             self._handle(frame)
 
     def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-        end = time.monotonic() + timeout
-        while not (value := predicate()):
-            if time.monotonic() > end:
-                raise AssertionError(f'timed out after {timeout} s waiting for {what}')
-            self.pump(0.05)
-        return value
+        """Read frames until `predicate()` is truthy and return its value; fail naming `what`."""
+        return wait_until(predicate, timeout, what, partial(self.pump, POLL))
 
     def subscribe(self, topic: str) -> None:
         channel = self.got.channels[topic]

@@ -45,7 +45,7 @@ from formation_ctrl.launch.spec import ProcessSpec, StackSpec, processes
 from formation_ctrl.recording.reader import open_bag, read_messages
 from formation_msgs.msg import TrackingError
 
-from .conftest import CONFIG, Stack
+from .conftest import CONFIG, Stack, wait_until
 
 POSE_TOLERANCE = 1e-9
 PAPER = CONFIG / 'paper_tracking_connected.yaml'
@@ -235,15 +235,16 @@ def sim_time(stack: Stack) -> float:
     return float(found[-1]) if found else 0.0
 
 
-def wait_until(condition, timeout: float, what: str, stack: Stack) -> None:
-    """Poll ``condition()`` (log files of the stack) until true; fail naming ``what``."""
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            raise AssertionError(f'timed out after {timeout} s waiting for {what}\n{stack.logs()}')
+def wait_while_running(condition, timeout: float, what: str, stack: Stack) -> None:
+    """Poll ``condition()`` (log files of the stack) until true; fail naming ``what``, at once
+    if the simulator ended."""
+
+    def between() -> None:
         if stack.procs['sim'].poll() is not None:
             raise AssertionError(f'the simulator ended while waiting for {what}\n{stack.logs()}')
         time.sleep(0.1)
+
+    wait_until(condition, timeout, what, between, lambda: f'\n{stack.logs()}')
 
 
 def robust_path_scenario(folder: Path, duration: float) -> Path:
@@ -271,24 +272,26 @@ def test_a_host_cut_off_for_2_s_is_dropped_stopped_and_then_rejoins(hosts, stack
         params=['sim:progress_period:=0.25', 'sim:cmd_timeout:=0.5'],
     )
     stack.launch(hosts.place(spec))
-    wait_until(lambda: sim_time(stack) >= cut_at, 120, f'sim time {cut_at} s', stack)
+    wait_while_running(lambda: sim_time(stack) >= cut_at, 120, f'sim time {cut_at} s', stack)
     hosts.link('b', up=False)
     cut = time.monotonic()
     dropped = 'neighbour 3: no tracking error for more than'
-    wait_until(
+    wait_while_running(
         lambda: dropped in stack.log('controllers1-2'), 10, 'robot 2 to drop robot 3', stack
     )
     stopped = 'robot 3: no command for 0.5 s, stopped (cmd_timeout)'
-    wait_until(lambda: stopped in stack.log('sim'), 10, 'the simulator to stop robot 3', stack)
+    wait_while_running(
+        lambda: stopped in stack.log('sim'), 10, 'the simulator to stop robot 3', stack
+    )
     time.sleep(max(0.0, cut_for - (time.monotonic() - cut)))  # the cut lasts 2 s
     hosts.link('b', up=True)
-    wait_until(
+    wait_while_running(
         lambda: 'robot 3: commands again, moving' in stack.log('sim'),
         20,
         'robot 3 to move again',
         stack,
     )
-    wait_until(
+    wait_while_running(
         lambda: 'neighbour 3 is back' in stack.log('controllers1-2'),
         20,
         'robot 2 to hear robot 3 again',

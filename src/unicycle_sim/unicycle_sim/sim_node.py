@@ -388,7 +388,7 @@ class UnicycleSimNode(StackNode):
             self._publisher_links(),
             commands,
             self.recorder_ready,
-            self._recorded_links() if self.gate.needs_recorder else (),
+            self._recorded_links(),
         )
         if decision.action is gate.Gate.START:
             self.gate_timer.cancel()

@@ -18,6 +18,7 @@ usage: executor_peer.py serve|flood|burst [--ros-args ...]
 from __future__ import annotations
 
 import sys
+from functools import partial
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -47,8 +48,8 @@ class Server(StackNode):
         self.bursts = 0
         self.create_subscription(UInt64, 'flood', self.flood_callback, FLOOD_QOS)
         self.create_subscription(UInt64, 'burst', self.burst_callback, BURST_QOS)
-        self.create_service(Trigger, '~/count', self.count_callback)
-        self.create_service(Trigger, '~/bursts', self.bursts_callback)
+        self.create_service(Trigger, '~/count', partial(self.count_callback, 'received'))
+        self.create_service(Trigger, '~/bursts', partial(self.count_callback, 'bursts'))
         self.create_service(Trigger, '~/finish', self.finish_callback)
 
     def flood_callback(self, msg: UInt64) -> None:
@@ -57,18 +58,12 @@ class Server(StackNode):
     def burst_callback(self, msg: UInt64) -> None:
         self.bursts += 1
 
-    def bursts_callback(
-        self, request: Trigger.Request, response: Trigger.Response
-    ) -> Trigger.Response:
-        response.success = True
-        response.message = str(self.bursts)
-        return response
-
     def count_callback(
-        self, request: Trigger.Request, response: Trigger.Response
+        self, counter: str, request: Trigger.Request, response: Trigger.Response
     ) -> Trigger.Response:
+        """Reply with the count ``counter`` (``received`` or ``bursts``) in ``message``."""
         response.success = True
-        response.message = str(self.received)
+        response.message = str(getattr(self, counter))
         return response
 
     def finish_callback(
